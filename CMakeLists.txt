@@ -1,0 +1,52 @@
+cmake_minimum_required(VERSION 3.21)
+project(rvloss VERSION 0.1.0 DESCRIPTION "Runoff vote loss for self-supervised LiDAR scene flow"
+        LANGUAGES CXX)
+
+option(RVLOSS_BUILD_TESTS "Build rvloss's tests" ${PROJECT_IS_TOP_LEVEL})
+option(RVLOSS_BUILD_BENCH "Build rvloss's Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
+option(RVLOSS_BUILD_EXAMPLES "Build rvloss's examples" ${PROJECT_IS_TOP_LEVEL})
+option(RVLOSS_INSTALL "Generate rvloss's install rules" ON)
+option(RVLOSS_WERROR "Treat warnings as errors on rvloss's own targets" OFF)
+
+include(GNUInstallDirs)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nanoflann 1.4 REQUIRED)
+find_package(Threads REQUIRED)
+
+add_library(rvloss INTERFACE)
+add_library(rvloss::rvloss ALIAS rvloss)
+target_include_directories(rvloss INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                                            $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_features(rvloss INTERFACE cxx_std_17)
+target_link_libraries(rvloss INTERFACE Eigen3::Eigen nanoflann::nanoflann Threads::Threads)
+
+if(RVLOSS_INSTALL)
+  include(CMakePackageConfigHelpers)
+  install(DIRECTORY include/rvloss DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(TARGETS rvloss EXPORT rvlossTargets)
+  set(RVLOSS_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/rvloss)
+  install(EXPORT rvlossTargets NAMESPACE rvloss:: DESTINATION ${RVLOSS_CMAKE_DIR})
+  configure_package_config_file(cmake/rvlossConfig.cmake.in
+                                ${CMAKE_CURRENT_BINARY_DIR}/rvlossConfig.cmake
+                                INSTALL_DESTINATION ${RVLOSS_CMAKE_DIR})
+  # Header-only: any architecture can use the package.
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/rvlossConfigVersion.cmake
+                                   COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/rvlossConfig.cmake
+                ${CMAKE_CURRENT_BINARY_DIR}/rvlossConfigVersion.cmake
+          DESTINATION ${RVLOSS_CMAKE_DIR})
+endif()
+
+if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES)
+  include(cmake/rvlossWarnings.cmake)
+endif()
+if(RVLOSS_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(RVLOSS_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+if(RVLOSS_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()

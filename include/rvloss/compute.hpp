@@ -1,0 +1,114 @@
+#pragma once
+/// \file compute.hpp
+/// rvloss::compute(): RVLoss with its gradient and pseudo labels, in both directions.
+
+#include <Eigen/Core>
+#include <chrono>
+#include <cstdint>
+#include <type_traits>
+#include <vector>
+
+#include "rvloss/grf.hpp"
+#include "rvloss/kdtree.hpp"
+#include "rvloss/loss.hpp"
+#include "rvloss/options.hpp"
+#include "rvloss/parallel.hpp"
+#include "rvloss/points.hpp"
+#include "rvloss/policy.hpp"
+#include "rvloss/runoff.hpp"
+
+namespace rvloss {
+
+/// Loss, gradient and pseudo labels. Shapes: L0 = #P0, L1 = #P1; metres.
+template <class Scalar>
+struct Result {
+  Scalar loss = 0;        ///< loss0 + loss1 (loss0 alone when not bidirectional)
+  Points<Scalar> grad;    ///< dloss/dF0, L0 by 3
+  Points<Scalar> rigid0;  ///< T0'', L0 by 3 (z = 0)
+  Points<Scalar> free0;   ///< F0'', L0 by 3
+  Points<Scalar> flow1;   ///< F1 = -F0[nn], L1 by 3 (empty when not bidirectional)
+  Points<Scalar> rigid1;  ///< T1'', L1 by 3 (empty when not bidirectional)
+  Points<Scalar> free1;   ///< F1'', L1 by 3 (empty when not bidirectional)
+  Eigen::VectorXi nn;     ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|, L1 (empty likewise)
+  Timings timings;
+};
+
+/// RVLoss of the predicted flow `F0` (#P0 by 3) of source `P0` (#P0 by 3) towards target `P1`
+/// (#P1 by 3), with cluster labels `c0` (#P0) and `c1` (#P1), < 0 = singleton.
+/// Clouds are any type with `traits` (Eigen N x 3 float or double, any storage order, Map,
+/// Ref, std::vector of 3-vectors). Throws rvloss::invalid_argument on bad input.
+template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
+Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1,
+                                          const CloudF0& F0,
+                                          const Eigen::Ref<const Eigen::VectorXi>& c0,
+                                          const Eigen::Ref<const Eigen::VectorXi>& c1,
+                                          const Options& opt = {}, const Policy& policy = {}) {
+  using Scalar = traits::scalar_t<CloudP0>;
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
+                "rvloss::compute: P0, P1 and F0 must have the same scalar type");
+  const auto start = std::chrono::steady_clock::now();
+  detail::check_options(opt);
+  detail::check_source(P0, "P0", F0, "F0", c0, "c0");
+  detail::require(traits::size(P1) > 0, "P1", "is empty");
+  detail::check_cloud(P1, "P1");
+  detail::require(c1.size() == traits::size(P1), "c1", "has ", c1.size(),
+                  " entries but P1 has ", traits::size(P1), " rows");
+
+  Result<Scalar> r;
+  Timings& t = r.timings;
+  const Eigen::Index L0 = traits::size(P0), L1 = traits::size(P1);
+  const int nt = resolve_threads(opt.num_threads);
+
+  auto t0 = std::chrono::steady_clock::now();
+  const KdTree<Scalar> tree1(P1);
+  t.trees += detail::seconds_since(t0);
+  // |Q - P| bounds every motion of both directions (it is symmetric in P and Q).
+  const double bound = detail::motion_bound(P0, tree1);
+  const VotePlan plan0 = make_plan(P0, c0, opt, policy, bound);
+  VotePlan plan1;
+  if (opt.bidirectional) plan1 = make_plan(P1, c1, opt, policy, bound);
+
+  detail::runoff(P0, tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t);
+  Eigen::MatrixX3d grad;
+  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
+
+  if (opt.bidirectional) {
+    t0 = std::chrono::steady_clock::now();
+    const KdTree<Scalar> warped(L0, [&](Eigen::Index i) -> Vec3 {
+      return traits::point(P0, i) + traits::point(F0, i);
+    });
+    const KdTree<Scalar> tree0(P0);
+    t.trees += detail::seconds_since(t0);
+
+    t0 = std::chrono::steady_clock::now();
+    r.nn.resize(L1);
+    r.flow1.resize(L1, 3);
+    parallel_for(static_cast<std::size_t>(L1), nt, 1024, [&](std::size_t b, std::size_t e, int) {
+      std::uint32_t prev = 0;
+      for (std::size_t j = b; j < e; ++j) {
+        const auto jj = static_cast<Eigen::Index>(j);
+        const Vec3 q = traits::point(P1, jj);
+        prev = j == b ? warped.nearest(q) : warped.nearest(q, prev);
+        r.nn[jj] = static_cast<int>(prev);
+        r.flow1.row(jj) = -traits::point(F0, prev).transpose();
+      }
+    });
+    t.backward_nn += detail::seconds_since(t0);
+
+    detail::runoff(P1, tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t);
+    t0 = std::chrono::steady_clock::now();
+    Eigen::MatrixX3d grad1;
+    loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);
+    // F1_j = -F0[nn_j]: the backward gradient flows to F0 with a minus sign.
+    for (Eigen::Index j = 0; j < L1; ++j) grad.row(r.nn[j]) -= grad1.row(j);
+    t.loss += detail::seconds_since(t0);
+  }
+  r.loss = static_cast<Scalar>(loss);
+  r.grad = grad.cast<Scalar>();
+  t.total = detail::seconds_since(start);
+  return r;
+}
+
+}  // namespace rvloss

@@ -1,0 +1,196 @@
+#pragma once
+/// \file grf.hpp
+/// GRF, guided rigid flow (stage 1 of the runoff vote): per cluster, the k_eff best peaks of
+/// the histogram of quantized guided NN motions M_i = NN(P_i + G_i, Q) - P_i.
+
+#include <Eigen/Core>
+#include <chrono>
+#include <cstdint>
+#include <vector>
+
+#include "rvloss/clusters.hpp"
+#include "rvloss/errors.hpp"
+#include "rvloss/kdtree.hpp"
+#include "rvloss/parallel.hpp"
+#include "rvloss/points.hpp"
+#include "rvloss/policy.hpp"
+#include "rvloss/votes.hpp"
+
+namespace rvloss {
+
+/// Clusters of a source cloud with their voting parameters.
+struct VotePlan {
+  ClusterIndex clusters;
+  std::vector<VoteParams> params;        ///< per cluster
+  std::vector<std::uint32_t> cluster_of;  ///< per position in `clusters.order`
+};
+
+/// Stage-1 output: cluster c's candidates are `bins[offsets[c] .. offsets[c + 1])`, best first.
+struct Candidates {
+  std::vector<std::uint32_t> offsets;
+  std::vector<Bin> bins;
+  /// Candidate j of cluster c as a flow (ix * step, iy * step, 0), metres.
+  Eigen::Vector3d flow(const VotePlan& plan, std::size_t c, std::size_t j) const {
+    const Key key = bins[offsets[c] + j].key;
+    const double step = plan.params[c].step;
+    return {key_x(key) * step, key_y(key) * step, 0.0};
+  }
+};
+
+namespace detail {
+
+inline double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+/// Per-axis bound on |Q - P| in x and y: every motion any stage can produce lies within it.
+template <class Scalar, class Cloud>
+double motion_bound(const Cloud& P, const KdTree<Scalar>& Q) {
+  Eigen::Vector2d pmin = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d pmax = -pmin, qmin = pmin, qmax = -pmin;
+  for (Eigen::Index i = 0; i < traits::size(P); ++i) {
+    const Eigen::Vector2d p = traits::point(P, i).template head<2>().template cast<double>();
+    pmin = pmin.cwiseMin(p);
+    pmax = pmax.cwiseMax(p);
+  }
+  for (Eigen::Index i = 0; i < Q.size(); ++i) {
+    const Eigen::Vector2d q =
+        Q.point(static_cast<std::uint32_t>(i)).template head<2>().template cast<double>();
+    qmin = qmin.cwiseMin(q);
+    qmax = qmax.cwiseMax(q);
+  }
+  return std::max((qmax - pmin).maxCoeff(), (pmax - qmin).maxCoeff());
+}
+
+/// Quantized motion from source point `p` to target point `q`.
+template <class Vec>
+Key motion_key(const Vec& q, const Vec& p, double step) {
+  return make_key(quantize(double(q.x()) - double(p.x()), step),
+                  quantize(double(q.y()) - double(p.y()), step));
+}
+
+}  // namespace detail
+
+/// Groups `P` (#P by 3) by `labels` (#P) and asks `policy` for each cluster's step and k.
+/// `bound` (metres, from detail::motion_bound) is checked against every step so that all bin
+/// indices fit the key type.
+template <class Cloud, class Policy>
+VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labels,
+                   const Options& opt, const Policy& policy, double bound) {
+  VotePlan plan;
+  plan.clusters = make_clusters(labels);
+  const ClusterIndex& ci = plan.clusters;
+  plan.params.reserve(ci.size());
+  plan.cluster_of.resize(ci.order.size());
+  for (std::size_t c = 0; c < ci.size(); ++c) {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (std::uint32_t pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos) {
+      sum += traits::point(P, ci.order[pos]).template cast<double>();
+      plan.cluster_of[pos] = static_cast<std::uint32_t>(c);
+    }
+    const auto size = static_cast<Eigen::Index>(ci.cluster_size(c));
+    const VoteParams vp =
+        policy.params(ClusterInfo{ci.labels[c], size, sum / static_cast<double>(size)}, opt);
+    detail::require(std::isfinite(vp.step) && vp.step > 0, "voting_step",
+                    "must be finite and > 0, got ", vp.step, " for cluster ", ci.labels[c]);
+    detail::require(vp.k >= 1, "k", "must be >= 1, got ", vp.k, " for cluster ", ci.labels[c]);
+    detail::require(bound / vp.step + 0.5 <= max_bin_index, "voting_step",
+                    "too small for the extent of the clouds: motions up to ", bound,
+                    " m give bin indices beyond the 32-bit key range at step ", vp.step);
+    plan.params.push_back(vp);
+  }
+  return plan;
+}
+
+/// Stage-1 guided NN motions of every point, by position in `plan.clusters.order`:
+/// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion.
+template <class Scalar, class CloudP, class CloudG>
+void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G,
+                    const VotePlan& plan, int threads, std::vector<std::uint32_t>& nn,
+                    std::vector<Key>& keys) {
+  const auto& order = plan.clusters.order;
+  nn.resize(order.size());
+  keys.resize(order.size());
+  parallel_for(order.size(), threads, 512, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t pos = b; pos < e; ++pos) {
+      const Eigen::Index i = order[pos];
+      const Eigen::Matrix<Scalar, 3, 1> p = traits::point(P, i);
+      const Eigen::Matrix<Scalar, 3, 1> q = p + traits::point(G, i);
+      nn[pos] = pos == b ? Q.nearest(q) : Q.nearest(q, nn[pos - 1]);
+      keys[pos] = detail::motion_key(Q.point(nn[pos]), p, plan.params[plan.cluster_of[pos]].step);
+    }
+  });
+}
+
+/// Stage-1 peaks: per cluster, histogram of `keys`, NMS and top-k with the policy's types.
+template <class Policy>
+Candidates select_candidates(const VotePlan& plan, const std::vector<Key>& keys, const Policy&,
+                             int threads) {
+  using Votes = typename Policy::votes_type;
+  const ClusterIndex& ci = plan.clusters;
+  const std::size_t nc = ci.size();
+  // Upper bound on each cluster's candidates: k, and at most 9 cells per vote.
+  Candidates out;
+  out.offsets.resize(nc + 1, 0);
+  for (std::size_t c = 0; c < nc; ++c)
+    out.offsets[c + 1] =
+        out.offsets[c] + static_cast<std::uint32_t>(std::min<std::uint64_t>(
+                             static_cast<std::uint64_t>(plan.params[c].k),
+                             9ull * ci.cluster_size(c)));
+  out.bins.resize(out.offsets[nc]);
+  std::vector<std::uint32_t> kept(nc);
+  const int t = resolve_threads(threads);
+  struct Scratch {
+    Votes votes;
+    std::vector<Bin> peaks;
+  };
+  std::vector<Scratch> scratch(static_cast<std::size_t>(t));
+  const typename Policy::nms_type nms{};
+  parallel_for(nc, t, 64, [&](std::size_t b, std::size_t e, int tid) {
+    Scratch& s = scratch[static_cast<std::size_t>(tid)];
+    for (std::size_t c = b; c < e; ++c) {
+      s.votes.clear();
+      for (std::uint32_t pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos) s.votes.add(keys[pos]);
+      s.votes.finalize();
+      nms.select(s.votes, plan.params[c].k, s.peaks);
+      kept[c] = static_cast<std::uint32_t>(s.peaks.size());
+      std::copy(s.peaks.begin(), s.peaks.end(),
+                out.bins.begin() + static_cast<std::ptrdiff_t>(out.offsets[c]));
+    }
+  });
+  // Compact to the candidates actually found (k_eff per cluster).
+  std::uint32_t w = 0;
+  for (std::size_t c = 0; c < nc; ++c) {
+    const std::uint32_t from = out.offsets[c];
+    out.offsets[c] = w;
+    for (std::uint32_t j = 0; j < kept[c]; ++j) out.bins[w++] = out.bins[from + j];
+  }
+  out.offsets[nc] = w;
+  out.bins.resize(w);
+  return out;
+}
+
+/// GRF on its own, for inspection and tests: candidates of every cluster of `P` (#P by 3)
+/// guided by `G` (#P by 3) against `Q` (#Q by 3).
+template <class CloudP, class CloudQ, class CloudG, class Policy = DefaultPolicy>
+std::pair<VotePlan, Candidates> grf(const CloudP& P, const CloudQ& Q, const CloudG& G,
+                                    const Eigen::Ref<const Eigen::VectorXi>& labels,
+                                    const Options& opt = {}, const Policy& policy = {}) {
+  using Scalar = traits::scalar_t<CloudP>;
+  detail::require(traits::size(P) > 0, "P", "is empty");
+  detail::require(traits::size(Q) > 0, "Q", "is empty");
+  detail::check_cloud(P, "P");
+  detail::check_cloud(Q, "Q");
+  detail::check_cloud(G, "G", traits::size(P), "P");
+  detail::require(labels.size() == traits::size(P), "labels", "has ", labels.size(),
+                  " entries but P has ", traits::size(P), " rows");
+  const KdTree<Scalar> tree(Q);
+  VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, tree));
+  std::vector<std::uint32_t> nn;
+  std::vector<Key> keys;
+  guided_motions(P, tree, G, plan, opt.num_threads, nn, keys);
+  Candidates cand = select_candidates(plan, keys, policy, opt.num_threads);
+  return {std::move(plan), std::move(cand)};
+}
+
+}  // namespace rvloss

@@ -1,0 +1,29 @@
+#pragma once
+/// \file options.hpp
+/// Options of compute() and refine().
+
+namespace rvloss {
+
+/// Settings of the runoff vote and the loss. Defaults are the paper's.
+struct Options {
+  double voting_step = 0.01;  ///< bin size delta in metres (> 0)
+  int k = 10;                 ///< stage-1 candidates per cluster (>= 1)
+  bool bidirectional = true;  ///< add the backward term P1 -> P0
+  double rigid_weight = 1.0;  ///< w_r, weight of |T - F| (finite, >= 0)
+  double free_weight = 1.0;   ///< w_f, weight of |FF - F| (finite, >= 0)
+  int num_threads = 0;        ///< worker threads, 0 = all cores; results do not depend on it
+};
+
+/// Wall-clock seconds spent in each stage (both directions summed).
+struct Timings {
+  double trees = 0;        ///< building the KD-trees
+  double stage1 = 0;       ///< guided NN queries and their quantization
+  double vote1 = 0;        ///< stage-1 histograms, NMS and top-k
+  double stage2 = 0;       ///< candidate NN queries and the stage-2 vote
+  double free = 0;         ///< free-form NN queries
+  double backward_nn = 0;  ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|
+  double loss = 0;         ///< loss and gradient
+  double total = 0;        ///< the whole call
+};
+
+}  // namespace rvloss

@@ -1,0 +1,64 @@
+#pragma once
+/// \file parallel.hpp
+/// A minimal deterministic parallel loop on std::thread. Work items write disjoint outputs,
+/// so results never depend on the thread count or on scheduling.
+
+#include <algorithm>
+#include <atomic>
+#include <cstddef>
+#include <exception>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace rvloss {
+
+/// Number of worker threads for a request: 0 = all hardware threads.
+inline int resolve_threads(int requested) {
+  if (requested > 0) return requested;
+  const unsigned hw = std::thread::hardware_concurrency();
+  return hw == 0 ? 1 : static_cast<int>(hw);
+}
+
+/// Calls `fn(begin, end, thread_id)` on disjoint chunks of [0, n) of at most `grain` items,
+/// handed out dynamically to `threads` threads (0 = all cores). The first exception thrown by
+/// any chunk is rethrown on the calling thread after all threads have stopped.
+template <class Fn>
+void parallel_for(std::size_t n, int threads, std::size_t grain, Fn&& fn) {
+  if (n == 0) return;
+  grain = std::max<std::size_t>(grain, 1);
+  const std::size_t chunks = (n + grain - 1) / grain;
+  const int t = static_cast<int>(
+      std::min<std::size_t>(static_cast<std::size_t>(resolve_threads(threads)), chunks));
+  if (t <= 1) {
+    for (std::size_t b = 0; b < n; b += grain) fn(b, std::min(n, b + grain), 0);
+    return;
+  }
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> stop{false};
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto worker = [&](int id) {
+    try {
+      for (;;) {
+        if (stop.load(std::memory_order_relaxed)) return;
+        const std::size_t c = next.fetch_add(1, std::memory_order_relaxed);
+        if (c >= chunks) return;
+        const std::size_t b = c * grain;
+        fn(b, std::min(n, b + grain), id);
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(error_mutex);
+      if (!error) error = std::current_exception();
+      stop = true;
+    }
+  };
+  std::vector<std::thread> pool;
+  pool.reserve(static_cast<std::size_t>(t - 1));
+  for (int id = 1; id < t; ++id) pool.emplace_back(worker, id);
+  worker(0);
+  for (auto& th : pool) th.join();
+  if (error) std::rethrow_exception(error);
+}
+
+}  // namespace rvloss

@@ -1,0 +1,54 @@
+#pragma once
+/// \file refine.hpp
+/// rvloss::refine(): the runoff vote as offline refinement of a predicted flow.
+
+#include <Eigen/Core>
+#include <chrono>
+
+#include "rvloss/grf.hpp"
+#include "rvloss/kdtree.hpp"
+#include "rvloss/options.hpp"
+#include "rvloss/points.hpp"
+#include "rvloss/policy.hpp"
+#include "rvloss/runoff.hpp"
+
+namespace rvloss {
+
+/// Refined flows of the source cloud.
+template <class Scalar>
+struct RefineResult {
+  Points<Scalar> rigid;  ///< T'' (#P0 by 3): the cluster's voted rigid flow, z = 0, metres
+  Points<Scalar> free;   ///< F'' (#P0 by 3): NN(P0 + T'', P1) - P0, metres
+  Timings timings;
+};
+
+/// Runoff vote of `P0` (#P0 by 3) against `P1` (#P1 by 3) guided by the predicted flow `F0`
+/// (#P0 by 3), clustered by `c0` (#P0, < 0 = singleton). Only the forward direction; no loss.
+/// Throws rvloss::invalid_argument on bad input (SEMANTICS.md).
+template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
+RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1& P1,
+                                               const CloudF0& F0,
+                                               const Eigen::Ref<const Eigen::VectorXi>& c0,
+                                               const Options& opt = {},
+                                               const Policy& policy = {}) {
+  using Scalar = traits::scalar_t<CloudP0>;
+  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
+                "rvloss::refine: P0, P1 and F0 must have the same scalar type");
+  const auto start = std::chrono::steady_clock::now();
+  detail::check_options(opt);
+  detail::check_source(P0, "P0", F0, "F0", c0, "c0");
+  detail::require(traits::size(P1) > 0, "P1", "is empty");
+  detail::check_cloud(P1, "P1");
+
+  RefineResult<Scalar> r;
+  auto t0 = std::chrono::steady_clock::now();
+  const KdTree<Scalar> tree1(P1);
+  r.timings.trees += detail::seconds_since(t0);
+  const VotePlan plan = make_plan(P0, c0, opt, policy, detail::motion_bound(P0, tree1));
+  detail::runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings);
+  r.timings.total = detail::seconds_since(start);
+  return r;
+}
+
+}  // namespace rvloss

@@ -1,0 +1,138 @@
+#pragma once
+/// \file runoff.hpp
+/// The two-stage runoff vote and the free-form flow (SEMANTICS.md "Runoff vote").
+/// Stage 2: every point of a cluster votes once per stage-1 candidate t with the quantized
+/// NN(P_i + t, Q) - P_i; the cluster's rigid flow T is the top bin of those votes. The
+/// free-form flow is FF_i = NN(P_i + T_i, Q) - P_i.
+
+#include <Eigen/Core>
+#include <chrono>
+#include <cstdint>
+#include <vector>
+
+#include "rvloss/grf.hpp"
+#include "rvloss/kdtree.hpp"
+#include "rvloss/options.hpp"
+#include "rvloss/parallel.hpp"
+#include "rvloss/points.hpp"
+#include "rvloss/votes.hpp"
+
+namespace rvloss {
+namespace detail {
+
+/// Checks the options shared by compute() and refine().
+inline void check_options(const Options& opt) {
+  require(std::isfinite(opt.voting_step) && opt.voting_step > 0, "voting_step",
+          "must be finite and > 0, got ", opt.voting_step);
+  require(opt.k >= 1, "k", "must be >= 1, got ", opt.k);
+  require(std::isfinite(opt.rigid_weight) && opt.rigid_weight >= 0, "rigid_weight",
+          "must be finite and >= 0, got ", opt.rigid_weight);
+  require(std::isfinite(opt.free_weight) && opt.free_weight >= 0, "free_weight",
+          "must be finite and >= 0, got ", opt.free_weight);
+  require(opt.num_threads >= 0, "num_threads", "must be >= 0, got ", opt.num_threads);
+}
+
+/// Checks the source side of a runoff vote: `P` non-empty and finite, `F` and `labels` of
+/// matching length.
+template <class CloudP, class CloudF>
+void check_source(const CloudP& P, const char* p_name, const CloudF& F, const char* f_name,
+                  const Eigen::Ref<const Eigen::VectorXi>& labels, const char* c_name) {
+  require(traits::size(P) > 0, p_name, "is empty");
+  check_cloud(P, p_name);
+  check_cloud(F, f_name, traits::size(P), p_name);
+  require(labels.size() == traits::size(P), c_name, "has ", labels.size(), " entries but ",
+          p_name, " has ", traits::size(P), " rows");
+}
+
+/// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
+/// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`.
+template <class Scalar, class CloudP, class CloudG, class Policy>
+void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
+            const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
+            Timings& t) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Votes = typename Policy::votes_type;
+  const ClusterIndex& ci = plan.clusters;
+  const std::size_t nc = ci.size();
+  const int nt = resolve_threads(threads);
+
+  auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::uint32_t> nn1;
+  std::vector<Key> keys1;
+  guided_motions(P, Q, G, plan, nt, nn1, keys1);
+  t.stage1 += seconds_since(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  const Candidates cand = select_candidates(plan, keys1, policy, nt);
+  t.vote1 += seconds_since(t0);
+
+  // Stage 2, per cluster. `answers[j * n + idx]` is the NN of point idx shifted by candidate j;
+  // the best of them (or stage 1's NN) seeds the free-form query of the point.
+  t0 = std::chrono::steady_clock::now();
+  std::vector<Key> rigid_key(nc);
+  std::vector<std::uint32_t> free_hint(ci.order.size());
+  struct Scratch {
+    Votes votes;
+    std::vector<std::uint32_t> answers;
+  };
+  std::vector<Scratch> scratch(static_cast<std::size_t>(nt));
+  parallel_for(nc, nt, 16, [&](std::size_t b, std::size_t e, int tid) {
+    Scratch& s = scratch[static_cast<std::size_t>(tid)];
+    for (std::size_t c = b; c < e; ++c) {
+      const std::uint32_t off = ci.offsets[c];
+      const std::size_t n = ci.cluster_size(c);
+      const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
+      const double step = plan.params[c].step;
+      s.votes.clear();
+      s.answers.resize(n * kc);
+      for (std::size_t j = 0; j < kc; ++j) {
+        const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
+        for (std::size_t idx = 0; idx < n; ++idx) {
+          const Vec3 p = traits::point(P, ci.order[off + idx]);
+          const std::uint32_t hint = idx == 0 ? nn1[off] : s.answers[j * n + idx - 1];
+          const std::uint32_t a = Q.nearest(Vec3(p + shift), hint);
+          s.answers[j * n + idx] = a;
+          s.votes.add(motion_key(Q.point(a), p, step));
+        }
+      }
+      s.votes.finalize();
+      const Key key = top_bin(s.votes).key;
+      rigid_key[c] = key;
+      const Vec3 T(Scalar(key_x(key) * step), Scalar(key_y(key) * step), Scalar(0));
+      for (std::size_t idx = 0; idx < n; ++idx) {
+        const Vec3 q = traits::point(P, ci.order[off + idx]) + T;
+        std::uint32_t best = nn1[off + idx];
+        Scalar best_d = Q.squared_distance(q.data(), best);
+        for (std::size_t j = 0; j < kc; ++j) {
+          const std::uint32_t a = s.answers[j * n + idx];
+          const Scalar d = Q.squared_distance(q.data(), a);
+          if (d < best_d) best_d = d, best = a;
+        }
+        free_hint[off + idx] = best;
+      }
+    }
+  });
+  t.stage2 += seconds_since(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  const auto n_points = static_cast<Eigen::Index>(ci.order.size());
+  rigid.resize(n_points, 3);
+  free.resize(n_points, 3);
+  parallel_for(ci.order.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t pos = b; pos < e; ++pos) {
+      const std::uint32_t c = plan.cluster_of[pos];
+      const double step = plan.params[c].step;
+      const Vec3 T(Scalar(key_x(rigid_key[c]) * step), Scalar(key_y(rigid_key[c]) * step),
+                   Scalar(0));
+      const Eigen::Index i = ci.order[pos];
+      const Vec3 p = traits::point(P, i);
+      const std::uint32_t a = Q.nearest(Vec3(p + T), free_hint[pos]);
+      rigid.row(i) = T.transpose();
+      free.row(i) = (Q.point(a) - p).transpose();
+    }
+  });
+  t.free += seconds_since(t0);
+}
+
+}  // namespace detail
+}  // namespace rvloss

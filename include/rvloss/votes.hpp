@@ -1,0 +1,125 @@
+#pragma once
+/// \file votes.hpp
+/// Sparse 2D vote containers. A vote is a quantized (dx, dy) motion, packed into a `Key`
+/// whose unsigned order equals the lexicographic order of the signed pair (ix, iy).
+///
+/// Vote container contract (a policy; see `DefaultPolicy::votes_type`):
+///   void clear();                         // drop all votes, keep capacity
+///   void add(Key key);                    // one vote of weight 1
+///   void finalize();                      // after the last add, before any query
+///   const std::vector<Bin>& bins() const; // every bin with >= 1 vote, in any order
+///   std::uint32_t count(Key key) const;   // votes of a bin, 0 if absent
+/// Memory is O(votes): there is never a grid.
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <unordered_map>
+#include <vector>
+
+namespace rvloss {
+
+using Key = std::uint64_t;
+
+/// Packs bin indices (ix, iy) into a key ordered like (ix, iy) lexicographically.
+constexpr Key make_key(std::int32_t ix, std::int32_t iy) {
+  return (Key{static_cast<std::uint32_t>(ix) ^ 0x80000000u} << 32) |
+         Key{static_cast<std::uint32_t>(iy) ^ 0x80000000u};
+}
+constexpr std::int32_t key_x(Key k) {
+  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k >> 32) ^ 0x80000000u);
+}
+constexpr std::int32_t key_y(Key k) {
+  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k) ^ 0x80000000u);
+}
+/// The key of the bin (ix + dx, iy + dy); the caller keeps indices inside the key range.
+constexpr Key shift_key(Key k, std::int32_t dx, std::int32_t dy) {
+  return make_key(key_x(k) + dx, key_y(k) + dy);
+}
+
+/// Largest |bin index| allowed, so that bins two cells away (3 x 3 windows of 3 x 3 windows)
+/// are keys too.
+constexpr double max_bin_index = static_cast<double>(std::numeric_limits<std::int32_t>::max() - 2);
+
+/// Bin index of a motion component `d` (metres) for bin size `step`: floor(d / step + 0.5).
+inline std::int32_t quantize(double d, double step) {
+  return static_cast<std::int32_t>(std::floor(d / step + 0.5));
+}
+
+/// A bin and its number of votes.
+struct Bin {
+  Key key;
+  std::uint32_t count;
+};
+
+/// Default container: votes appended to a vector, then sorted and run-length counted.
+/// `count` is a binary search over the sorted bins.
+class SortedVotes {
+ public:
+  void clear() {
+    keys_.clear();
+    bins_.clear();
+  }
+  void add(Key key) { keys_.push_back(key); }
+  void finalize() {
+    std::sort(keys_.begin(), keys_.end());
+    for (std::size_t i = 0; i < keys_.size();) {
+      std::size_t j = i + 1;
+      while (j < keys_.size() && keys_[j] == keys_[i]) ++j;
+      bins_.push_back({keys_[i], static_cast<std::uint32_t>(j - i)});
+      i = j;
+    }
+  }
+  /// Bins sorted by key.
+  const std::vector<Bin>& bins() const { return bins_; }
+  std::uint32_t count(Key key) const {
+    const auto it = std::lower_bound(bins_.begin(), bins_.end(), key,
+                                     [](const Bin& b, Key k) { return b.key < k; });
+    return it != bins_.end() && it->key == key ? it->count : 0u;
+  }
+
+ private:
+  std::vector<Key> keys_;
+  std::vector<Bin> bins_;
+};
+
+/// Alternative container: a hash map from key to count (for benchmarking variants).
+class HashVotes {
+ public:
+  void clear() {
+    map_.clear();
+    bins_.clear();
+  }
+  void add(Key key) { ++map_[key]; }
+  void finalize() {
+    bins_.reserve(map_.size());
+    for (const auto& kv : map_) bins_.push_back({kv.first, kv.second});
+  }
+  const std::vector<Bin>& bins() const { return bins_; }
+  std::uint32_t count(Key key) const {
+    const auto it = map_.find(key);
+    return it == map_.end() ? 0u : it->second;
+  }
+
+ private:
+  std::unordered_map<Key, std::uint32_t> map_;
+  std::vector<Bin> bins_;
+};
+
+/// True when bin `a` ranks before bin `b`: more votes, then smaller key.
+inline bool ranks_before(const Bin& a, const Bin& b) {
+  return a.count != b.count ? a.count > b.count : a.key < b.key;
+}
+
+/// The bin with the most votes, ties to the smallest key (votes must not be empty).
+template <class Votes>
+Bin top_bin(const Votes& votes) {
+  const auto& bins = votes.bins();
+  Bin best = bins.front();
+  for (const Bin& b : bins)
+    if (ranks_before(b, best)) best = b;
+  return best;
+}
+
+}  // namespace rvloss

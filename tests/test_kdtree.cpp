@@ -1,0 +1,125 @@
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <rvloss/kdtree.hpp>
+#include <vector>
+
+#include "scenes.hpp"
+
+namespace {
+
+template <class Mat, class Vec>
+std::uint32_t brute_nearest(const Mat& Q, const Vec& q) {
+  using S = typename Mat::Scalar;
+  std::uint32_t best = 0;
+  S bd = std::numeric_limits<S>::max();
+  for (Eigen::Index j = 0; j < Q.rows(); ++j) {
+    S d = 0;
+    for (int a = 0; a < 3; ++a) d += (q[a] - Q(j, a)) * (q[a] - Q(j, a));
+    if (d < bd) bd = d, best = static_cast<std::uint32_t>(j);
+  }
+  return best;
+}
+
+template <class S>
+Eigen::Matrix<S, Eigen::Dynamic, 3> random_cloud(int n, double scale, double offset,
+                                                 std::uint64_t seed) {
+  scenes::Rng rng(seed);
+  Eigen::Matrix<S, Eigen::Dynamic, 3> m(n, 3);
+  for (int i = 0; i < n; ++i)
+    for (int a = 0; a < 3; ++a) m(i, a) = static_cast<S>(offset + rng.uniform(-scale, scale));
+  return m;
+}
+
+template <class S>
+void check_against_brute(const Eigen::Matrix<S, Eigen::Dynamic, 3>& Q,
+                         const Eigen::Matrix<S, Eigen::Dynamic, 3>& queries) {
+  const rvloss::KdTree<S> tree(Q);
+  scenes::Rng rng(99);
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    const Eigen::Matrix<S, 3, 1> q = queries.row(i).transpose();
+    const auto expect = brute_nearest(Q, q);
+    REQUIRE(tree.nearest(q) == expect);
+    const auto hint = static_cast<std::uint32_t>(rng.below(static_cast<int>(Q.rows())));
+    REQUIRE(tree.nearest(q, hint) == expect);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("kdtree: nearest equals brute force on random clouds (float and double)") {
+  check_against_brute<double>(random_cloud<double>(3000, 10, 0, 1), random_cloud<double>(500, 12, 0, 2));
+  check_against_brute<float>(random_cloud<float>(3000, 10, 0, 3), random_cloud<float>(500, 12, 0, 4));
+}
+
+TEST_CASE("kdtree: 1e5-metre coordinates") {
+  check_against_brute<double>(random_cloud<double>(2000, 30, 1e5, 5),
+                              random_cloud<double>(300, 30, 1e5, 6));
+  check_against_brute<float>(random_cloud<float>(2000, 30, -1e5, 7),
+                             random_cloud<float>(300, 30, -1e5, 8));
+}
+
+TEST_CASE("kdtree: duplicates and grid ties go to the smallest index whatever the hint") {
+  // A 10 x 10 x 10 integer grid, every point twice; queries at cell centres and midpoints are
+  // equidistant to 2, 4 or 8 points.
+  Eigen::MatrixX3d Q(2000, 3);
+  for (int i = 0; i < 1000; ++i) {
+    Q.row(i) << i % 10, (i / 10) % 10, i / 100;
+    Q.row(i + 1000) = Q.row(i);
+  }
+  const rvloss::KdTree<double> tree(Q);
+  for (int i = 0; i < 200; ++i) {
+    const Eigen::Vector3d q(0.5 + i % 9, (i / 9) % 9 + (i % 2 ? 0.5 : 0.0), (i % 4) * 1.0);
+    const auto expect = brute_nearest(Q, q);
+    CHECK(expect < 1000);
+    REQUIRE(tree.nearest(q) == expect);
+    for (std::uint32_t hint : {0u, 999u, 1500u, 1999u}) REQUIRE(tree.nearest(q, hint) == expect);
+  }
+}
+
+TEST_CASE("kdtree: knn, radius search and batched queries against brute force") {
+  const auto Q = random_cloud<double>(1500, 5, 0, 11);
+  const auto queries = random_cloud<double>(200, 5, 0, 12);
+  const rvloss::KdTree<double> tree(Q);
+  for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+    const Eigen::Vector3d q = queries.row(i).transpose();
+    std::vector<double> d(static_cast<std::size_t>(Q.rows()));
+    for (Eigen::Index j = 0; j < Q.rows(); ++j)
+      d[static_cast<std::size_t>(j)] = (Q.row(j).transpose() - q).squaredNorm();
+    std::vector<double> sorted = d;
+    std::sort(sorted.begin(), sorted.end());
+    std::uint32_t idx[7];
+    double dist[7];
+    REQUIRE(tree.knn(q, 7, idx, dist) == 7);
+    for (int a = 0; a < 7; ++a) CHECK(dist[a] == doctest::Approx(sorted[static_cast<std::size_t>(a)]));
+    const double r2 = 0.8;
+    std::vector<std::uint32_t> found;
+    tree.radius_visit(q, r2, [&](std::uint32_t j) { found.push_back(j); });
+    std::sort(found.begin(), found.end());
+    std::vector<std::uint32_t> expect;
+    for (std::size_t j = 0; j < d.size(); ++j)
+      if (d[j] <= r2) expect.push_back(static_cast<std::uint32_t>(j));
+    REQUIRE(found == expect);
+  }
+  std::vector<std::uint32_t> one(200), two(200);
+  auto query = [&](std::size_t i) {
+    return Eigen::Vector3d(queries.row(static_cast<Eigen::Index>(i)).transpose());
+  };
+  tree.nearest_batch(200, query, one.data(), 1);
+  tree.nearest_batch(200, query, two.data(), 2);
+  CHECK(one == two);
+  CHECK(one[17] == brute_nearest(Q, query(17)));
+}
+
+TEST_CASE("kdtree: single point and derived clouds") {
+  Eigen::MatrixX3d one(1, 3);
+  one << 1, 2, 3;
+  const rvloss::KdTree<double> tree(one);
+  CHECK(tree.size() == 1);
+  CHECK(tree.nearest(Eigen::Vector3d(100, -4, 0)) == 0);
+  const rvloss::KdTree<float> sum(2, [](Eigen::Index i) {
+    return Eigen::Vector3f(static_cast<float>(i), 0, 0);
+  });
+  CHECK(sum.point(1) == Eigen::Vector3f(1, 0, 0));
+  CHECK(sum.nearest(Eigen::Vector3f(0.9f, 0, 0)) == 1);
+}

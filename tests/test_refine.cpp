@@ -1,0 +1,75 @@
+#include <doctest/doctest.h>
+
+#include <rvloss/grf.hpp>
+#include <rvloss/refine.hpp>
+
+#include "oracle.hpp"
+#include "scenes.hpp"
+
+TEST_CASE("refine: a rigid box translated by a known vector is recovered exactly") {
+  scenes::Rng rng(4);
+  const int n = 400;
+  Eigen::MatrixX3d P(n, 3), G(n, 3);
+  for (int i = 0; i < n; ++i) {
+    P.row(i) << rng.uniform(10, 14.5), rng.uniform(-3, -1), rng.uniform(0.2, 1.8);
+    G.row(i) << 0.81 + rng.uniform(-0.1, 0.1), 0.33 + rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1);
+  }
+  const Eigen::RowVector3d t(0.83, 0.31, 0.0);
+  const Eigen::MatrixX3d Q = P.rowwise() + t;
+  const auto r = rvloss::refine(P, Q, G, Eigen::VectorXi::Zero(n));
+  for (int i = 0; i < n; ++i) {
+    REQUIRE(r.rigid.row(i).isApprox(t, 1e-12));
+    REQUIRE((r.free.row(i) - t).norm() < 1e-12);
+  }
+}
+
+TEST_CASE("refine: a static scene gives zero rigid flow") {
+  const auto s = scenes::random_scene(8, 5, 40, 50, 0.03);
+  Eigen::MatrixX3d G = s.F0 - s.gt0;  // noise only: the scene does not move
+  const auto r = rvloss::refine(s.P0, s.P0, G, s.c0);
+  CHECK(r.rigid.isZero(0));
+  CHECK(r.free.isZero(0));
+}
+
+TEST_CASE("refine: stage 2 fixes a wrong stage-1 top candidate") {
+  // A 6 x 6 lattice (1 m spacing) moves by (3, 0, 0); guidance says (1, 0, 0).
+  // Stage 1 votes (1,0): 24, (2,0): 6, (3,0): 6, so its top-1 is wrong. Stage 2 votes
+  // (1,0): 24, (2,0): 6 + 30, (3,0): 6 + 6 + 36, so the runoff picks the true motion.
+  Eigen::MatrixX3d P(36, 3);
+  for (int i = 0; i < 36; ++i) P.row(i) << i % 6, i / 6, 0;
+  const Eigen::MatrixX3d Q = P.rowwise() + Eigen::RowVector3d(3, 0, 0);
+  const Eigen::MatrixX3d G = Eigen::MatrixX3d::Zero(36, 3).rowwise() + Eigen::RowVector3d(1, 0, 0);
+  const Eigen::VectorXi c = Eigen::VectorXi::Zero(36);
+  const auto [plan, cand] = rvloss::grf(P, Q, G, c);
+  REQUIRE(cand.bins.size() == 3);
+  CHECK(cand.bins[0].key == rvloss::make_key(100, 0));
+  CHECK(cand.bins[0].count == 24);
+  const auto r = rvloss::refine(P, Q, G, c);
+  for (int i = 0; i < 36; ++i) REQUIRE(r.rigid.row(i) == Eigen::RowVector3d(3, 0, 0));
+  CHECK(r.free.isApprox(Eigen::MatrixX3d::Zero(36, 3).rowwise() + Eigen::RowVector3d(3, 0, 0)));
+}
+
+TEST_CASE("refine: equals the brute-force oracle on random scenes") {
+  for (std::uint64_t seed = 1; seed <= 15; ++seed) {
+    const auto s = scenes::random_scene(seed, 1 + static_cast<int>(seed % 5), 35, 25, 0.15);
+    rvloss::Options opt;
+    opt.k = 1 + static_cast<int>(seed % 4) * 3;
+    opt.voting_step = seed % 3 ? 0.01 : 0.1;
+    const auto r = rvloss::refine(s.P0, s.P1, s.F0, s.c0, opt);
+    const auto ref = oracle::runoff(s.P0, s.P1, s.F0, s.c0, opt.voting_step, opt.k);
+    REQUIRE(r.rigid == ref.rigid);
+    REQUIRE(r.free == ref.free);
+  }
+}
+
+TEST_CASE("refine: hash-map votes and sorted votes agree") {
+  struct Hashed : rvloss::DefaultPolicy {
+    using votes_type = rvloss::HashVotes;
+  };
+  static_assert(std::is_same<Hashed::votes_type, rvloss::HashVotes>::value, "");
+  const auto s = scenes::random_scene(21, 6, 50, 40, 0.2);
+  const auto a = rvloss::refine(s.P0, s.P1, s.F0, s.c0);
+  const auto b = rvloss::refine(s.P0, s.P1, s.F0, s.c0, rvloss::Options{}, Hashed{});
+  CHECK(a.rigid == b.rigid);
+  CHECK(a.free == b.free);
+}
