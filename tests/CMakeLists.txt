@@ -12,6 +12,7 @@ add_executable(rvloss_tests
   test_kdtree.cpp
   test_loss.cpp
   test_nms.cpp
+  test_npy.cpp
   test_parallel.cpp
   test_points.cpp
   test_refine.cpp
