@@ -431,7 +431,7 @@ TEST_CASE("npy: saved headers are 64-byte aligned and end with a newline") {
   for (const auto& shape : shapes) {
     npy::Array a;
     a.dtype = DType::u8;
-    a.shape = shape;
+    for (const std::size_t d : shape) a.shape.push_back(d);
     a.bytes.assign(a.size(), 7);
     npy::save(path, a);
     const std::string file = read_file(path);
@@ -455,7 +455,7 @@ TEST_CASE("npy: round trip of every dtype and shape") {
       CAPTURE(shape.size());
       npy::Array a;
       a.dtype = t;
-      a.shape = shape;
+      for (const std::size_t d : shape) a.shape.push_back(d);
       a.bytes.resize(a.size() * npy::itemsize(t));
       for (auto& b : a.bytes) {
         b = static_cast<unsigned char>(t == DType::b1 ? rng() % 2 : rng() % 256);

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <chrono>
 #include <cstdint>
+#include <stdexcept>
 #include <vector>
 
 #include "rvloss/clusters.hpp"
@@ -153,6 +154,9 @@ Candidates select_candidates(const VotePlan& plan, const std::vector<Key>& keys,
       for (std::uint32_t pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos) s.votes.add(keys[pos]);
       s.votes.finalize();
       nms.select(s.votes, plan.params[c].k, s.peaks);
+      if (s.peaks.empty() || s.peaks.size() > out.offsets[c + 1] - out.offsets[c])
+        throw std::logic_error("rvloss: the NMS policy must return between 1 and min(k, 9 * size) "
+                               "candidates for every cluster");
       kept[c] = static_cast<std::uint32_t>(s.peaks.size());
       std::copy(s.peaks.begin(), s.peaks.end(),
                 out.bins.begin() + static_cast<std::ptrdiff_t>(out.offsets[c]));

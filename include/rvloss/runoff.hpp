@@ -6,6 +6,7 @@
 /// free-form flow is FF_i = NN(P_i + T_i, Q) - P_i.
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <chrono>
 #include <cstdint>
 #include <vector>
@@ -46,6 +47,7 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
 
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
 /// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`.
+/// Each NN query is seeded with a nearby answer (the previous point's, or stage 1's).
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
@@ -66,61 +68,84 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   const Candidates cand = select_candidates(plan, keys1, policy, nt);
   t.vote1 += seconds_since(t0);
 
-  // Stage 2, per cluster. `answers[j * n + idx]` is the NN of point idx shifted by candidate j;
-  // the best of them (or stage 1's NN) seeds the free-form query of the point.
+  // Stage 2 queries, flat over all clusters so that large clusters spread over threads.
+  // Cluster c owns votes [block[c], block[c + 1]); vote j * n + idx of its block is point idx
+  // shifted by candidate j.
   t0 = std::chrono::steady_clock::now();
+  std::vector<std::size_t> block(nc + 1, 0);
+  for (std::size_t c = 0; c < nc; ++c)
+    block[c + 1] = block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
+  std::vector<Key> keys2(block[nc]);
+  std::vector<std::uint32_t> answers(block[nc]);
+  parallel_for(block[nc], nt, 2048, [&](std::size_t b, std::size_t e, int) {
+    std::size_t c = static_cast<std::size_t>(std::upper_bound(block.begin(), block.end(), b) -
+                                             block.begin()) - 1;
+    for (std::size_t f = b; f < e; ++f) {
+      while (f >= block[c + 1]) ++c;
+      const std::size_t n = ci.cluster_size(c), local = f - block[c];
+      const std::size_t j = local / n, idx = local % n;
+      const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
+      const Vec3 p = traits::point(P, ci.order[pos]);
+      const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
+      const std::uint32_t hint = f == b || idx == 0 ? nn1[pos] : answers[f - 1];
+      answers[f] = Q.nearest(Vec3(p + shift), hint);
+      keys2[f] = motion_key(Q.point(answers[f]), p, plan.params[c].step);
+    }
+  });
+
+  // Stage 2 votes: the rigid flow T of a cluster is its top bin. When T is one of the
+  // candidates, that candidate's answers are the free-form NNs; otherwise the closest answer
+  // seeds the free-form query.
   std::vector<Key> rigid_key(nc);
   std::vector<std::uint32_t> free_hint(ci.order.size());
-  struct Scratch {
-    Votes votes;
-    std::vector<std::uint32_t> answers;
-  };
-  std::vector<Scratch> scratch(static_cast<std::size_t>(nt));
+  std::vector<std::uint8_t> reused(nc);
+  const auto n_points = static_cast<Eigen::Index>(ci.order.size());
+  rigid.resize(n_points, 3);
+  free.resize(n_points, 3);
+  std::vector<Votes> votes(static_cast<std::size_t>(nt));
   parallel_for(nc, nt, 16, [&](std::size_t b, std::size_t e, int tid) {
-    Scratch& s = scratch[static_cast<std::size_t>(tid)];
+    Votes& v = votes[static_cast<std::size_t>(tid)];
     for (std::size_t c = b; c < e; ++c) {
-      const std::uint32_t off = ci.offsets[c];
-      const std::size_t n = ci.cluster_size(c);
-      const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
-      const double step = plan.params[c].step;
-      s.votes.clear();
-      s.answers.resize(n * kc);
-      for (std::size_t j = 0; j < kc; ++j) {
-        const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
-        for (std::size_t idx = 0; idx < n; ++idx) {
-          const Vec3 p = traits::point(P, ci.order[off + idx]);
-          const std::uint32_t hint = idx == 0 ? nn1[off] : s.answers[j * n + idx - 1];
-          const std::uint32_t a = Q.nearest(Vec3(p + shift), hint);
-          s.answers[j * n + idx] = a;
-          s.votes.add(motion_key(Q.point(a), p, step));
-        }
-      }
-      s.votes.finalize();
-      const Key key = top_bin(s.votes).key;
+      v.clear();
+      for (std::size_t f = block[c]; f < block[c + 1]; ++f) v.add(keys2[f]);
+      v.finalize();
+      const Key key = top_bin(v).key;
       rigid_key[c] = key;
+      const double step = plan.params[c].step;
       const Vec3 T(Scalar(key_x(key) * step), Scalar(key_y(key) * step), Scalar(0));
+      const std::size_t n = ci.cluster_size(c), kc = cand.offsets[c + 1] - cand.offsets[c];
+      std::size_t same = kc;
+      for (std::size_t j = 0; j < kc; ++j)
+        if (cand.bins[cand.offsets[c] + j].key == key) same = j;
+      reused[c] = same < kc;
       for (std::size_t idx = 0; idx < n; ++idx) {
-        const Vec3 q = traits::point(P, ci.order[off + idx]) + T;
-        std::uint32_t best = nn1[off + idx];
+        const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
+        const Eigen::Index i = ci.order[pos];
+        const Vec3 p = traits::point(P, i);
+        if (reused[c]) {
+          rigid.row(i) = T.transpose();
+          free.row(i) = (Q.point(answers[block[c] + same * n + idx]) - p).transpose();
+          continue;
+        }
+        const Vec3 q = p + T;
+        std::uint32_t best = nn1[pos];
         Scalar best_d = Q.squared_distance(q.data(), best);
         for (std::size_t j = 0; j < kc; ++j) {
-          const std::uint32_t a = s.answers[j * n + idx];
+          const std::uint32_t a = answers[block[c] + j * n + idx];
           const Scalar d = Q.squared_distance(q.data(), a);
           if (d < best_d) best_d = d, best = a;
         }
-        free_hint[off + idx] = best;
+        free_hint[pos] = best;
       }
     }
   });
   t.stage2 += seconds_since(t0);
 
   t0 = std::chrono::steady_clock::now();
-  const auto n_points = static_cast<Eigen::Index>(ci.order.size());
-  rigid.resize(n_points, 3);
-  free.resize(n_points, 3);
   parallel_for(ci.order.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t pos = b; pos < e; ++pos) {
       const std::uint32_t c = plan.cluster_of[pos];
+      if (reused[c]) continue;
       const double step = plan.params[c].step;
       const Vec3 T(Scalar(key_x(rigid_key[c]) * step), Scalar(key_y(rigid_key[c]) * step),
                    Scalar(0));
