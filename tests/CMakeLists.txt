@@ -24,3 +24,34 @@ rvloss_warnings(rvloss_tests)
 
 include(doctest)
 doctest_discover_tests(rvloss_tests)
+
+# Parity with the independent numpy + cKDTree implementation of SEMANTICS.md.
+add_executable(rvloss_dump tools/rvloss_dump.cpp)
+target_link_libraries(rvloss_dump PRIVATE rvloss::rvloss)
+rvloss_warnings(rvloss_dump)
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_FOUND)
+  add_test(NAME parity_numpy_reference
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/run_parity.py
+                   --tool $<TARGET_FILE:rvloss_dump> --shared ${RVLOSS_SHARED_DIR}
+                   --work ${CMAKE_CURRENT_BINARY_DIR}/parity)
+  add_test(NAME parity_reference_selftest
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/reference.py)
+endif()
+
+# Downstream use: find_package() on an install, and add_subdirectory() of the source tree.
+set(consumer_dir ${CMAKE_CURRENT_BINARY_DIR}/consumer)
+add_test(NAME consumer_install
+         COMMAND ${CMAKE_COMMAND} --install ${PROJECT_BINARY_DIR} --prefix ${consumer_dir}/prefix)
+set_tests_properties(consumer_install PROPERTIES FIXTURES_SETUP rvloss_installed)
+add_test(NAME consumer_find_package
+         COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${CMAKE_CURRENT_SOURCE_DIR}/consumer
+                 ${consumer_dir}/package --build-generator ${CMAKE_GENERATOR}
+                 --build-options -DRVLOSS_CONSUME=package -DCMAKE_PREFIX_PATH=${consumer_dir}/prefix
+                 --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+set_tests_properties(consumer_find_package PROPERTIES FIXTURES_REQUIRED rvloss_installed)
+add_test(NAME consumer_add_subdirectory
+         COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${CMAKE_CURRENT_SOURCE_DIR}/consumer
+                 ${consumer_dir}/subdirectory --build-generator ${CMAKE_GENERATOR}
+                 --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+                 --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)

@@ -47,6 +47,8 @@ def main():
     ap.add_argument("--step", type=float, default=0.01)
     ap.add_argument("--k", type=int, default=10)
     ap.add_argument("--no-bidirectional", action="store_true")
+    ap.add_argument("--tol", type=float, default=None,
+                    help="point tolerance in metres for rigid, free and flow1 (float outputs: 1e-5)")
     ap.add_argument("--strict", action="store_true",
                     help="require every point to match and the loss to 1e-9 relative")
     a = ap.parse_args()
@@ -56,14 +58,16 @@ def main():
                             bidirectional=bidir)
     lib = {n: _load_output(a.output_dir, n) for n in ref}
     need = 1.0 if a.strict else 0.99
-    free_tol, loss_tol = 1e-6, (1e-9 if a.strict else 5e-3)
+    free_tol, loss_tol = a.tol or 1e-6, (1e-9 if a.strict else 5e-3)
+    rigid_tol = a.tol or 1e-9
     cos_need = 1.0 - 1e-9 if a.strict else 0.99
 
-    ok = [_check_points("rigid0", ref["rigid0"], lib["rigid0"], 1e-9, need),
+    ok = [_check_points("rigid0", ref["rigid0"], lib["rigid0"], rigid_tol, need),
           _check_points("free0", ref["free0"], lib["free0"], free_tol, need)]
     if bidir:
-        ok += [_check_points("flow1", ref["flow1"], lib["flow1"], 1e-9 if a.strict else 1e-6, need),
-               _check_points("rigid1", ref["rigid1"], lib["rigid1"], 1e-9, need),
+        ok += [_check_points("flow1", ref["flow1"], lib["flow1"],
+                             a.tol or (1e-9 if a.strict else 1e-6), need),
+               _check_points("rigid1", ref["rigid1"], lib["rigid1"], rigid_tol, need),
                _check_points("free1", ref["free1"], lib["free1"], free_tol, need)]
     else:
         for n in ("flow1", "rigid1", "free1"):

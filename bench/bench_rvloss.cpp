@@ -1,0 +1,136 @@
+// Google Benchmark suite: components and compute() at 10k, 40k, 100k points, 1 and 2 threads.
+// Run: build/bench/rvloss_bench [--benchmark_filter=...]
+
+#include <benchmark/benchmark.h>
+
+#include <map>
+#include <memory>
+#include <rvloss/rvloss.hpp>
+#include <vector>
+
+#include "bench_scene.hpp"
+
+namespace {
+
+const bench::Pair& pair_of(Eigen::Index n) {
+  static std::map<Eigen::Index, std::unique_ptr<bench::Pair>> cache;
+  auto& p = cache[n];
+  if (!p) p = std::make_unique<bench::Pair>(bench::make_pair(n));
+  return *p;
+}
+
+void BM_KdTreeBuild(benchmark::State& state) {
+  const auto& p = pair_of(state.range(0));
+  for (auto _ : state) {
+    rvloss::KdTree<double> tree(p.P1);
+    benchmark::DoNotOptimize(tree.size());
+  }
+  state.SetItemsProcessed(state.iterations() * p.P1.rows());
+}
+
+// Guided queries P0 + F0 against P1 in scan order (spatially coherent) or shuffled order.
+void BM_KdTreeGuidedNearest(benchmark::State& state) {
+  const auto& p = pair_of(state.range(0));
+  const bool shuffled = state.range(1) != 0;
+  const rvloss::KdTree<double> tree(p.P1);
+  std::vector<Eigen::Index> order(static_cast<std::size_t>(p.P0.rows()));
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<Eigen::Index>(i);
+  if (shuffled) {
+    rvloss::SplitMix64 rng(3);
+    for (std::size_t i = order.size(); i > 1; --i)
+      std::swap(order[i - 1], order[rng.next() % i]);
+  }
+  for (auto _ : state) {
+    std::uint32_t acc = 0;
+    for (auto i : order)
+      acc += tree.nearest(Eigen::Vector3d((p.P0.row(i) + p.F0.row(i)).transpose()));
+    benchmark::DoNotOptimize(acc);
+  }
+  state.SetItemsProcessed(state.iterations() * p.P0.rows());
+  state.SetLabel(shuffled ? "shuffled" : "scan order");
+}
+
+template <class Votes>
+void BM_Votes(benchmark::State& state) {
+  rvloss::SplitMix64 rng(5);
+  std::vector<rvloss::Key> keys(static_cast<std::size_t>(state.range(0)));
+  for (auto& k : keys)
+    k = rvloss::make_key(static_cast<std::int32_t>(rng.next() % 60) - 30,
+                         static_cast<std::int32_t>(rng.next() % 60) - 30);
+  Votes votes;
+  std::vector<rvloss::Bin> peaks;
+  for (auto _ : state) {
+    votes.clear();
+    for (auto k : keys) votes.add(k);
+    votes.finalize();
+    rvloss::PeakNms{}.select(votes, 10, peaks);
+    benchmark::DoNotOptimize(peaks.data());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+
+template <class Policy>
+void BM_Compute(benchmark::State& state) {
+  const auto& p = pair_of(state.range(0));
+  rvloss::Options opt;
+  opt.num_threads = static_cast<int>(state.range(1));
+  rvloss::Timings sum;
+  for (auto _ : state) {
+    const auto r = rvloss::compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
+    benchmark::DoNotOptimize(r.loss);
+    sum.trees += r.timings.trees;
+    sum.stage1 += r.timings.stage1;
+    sum.vote1 += r.timings.vote1;
+    sum.stage2 += r.timings.stage2;
+    sum.free += r.timings.free;
+    sum.backward_nn += r.timings.backward_nn;
+    sum.loss += r.timings.loss;
+  }
+  const auto it = static_cast<double>(state.iterations());
+  state.counters["L0"] = static_cast<double>(p.P0.rows());
+  state.counters["trees_ms"] = 1e3 * sum.trees / it;
+  state.counters["stage1_ms"] = 1e3 * sum.stage1 / it;
+  state.counters["vote1_ms"] = 1e3 * sum.vote1 / it;
+  state.counters["stage2_ms"] = 1e3 * sum.stage2 / it;
+  state.counters["free_ms"] = 1e3 * sum.free / it;
+  state.counters["backnn_ms"] = 1e3 * sum.backward_nn / it;
+}
+
+void BM_Refine(benchmark::State& state) {
+  const auto& p = pair_of(state.range(0));
+  rvloss::Options opt;
+  opt.num_threads = static_cast<int>(state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(rvloss::refine(p.P0, p.P1, p.F0, p.c0, opt).rigid.data());
+}
+
+void BM_Dbscan(benchmark::State& state) {
+  const auto& p = pair_of(state.range(0));
+  for (auto _ : state)
+    benchmark::DoNotOptimize(rvloss::dbscan(p.P0, 0.5, 5, static_cast<int>(state.range(1))).data());
+}
+
+struct HashPolicy : rvloss::DefaultPolicy {
+  using votes_type = rvloss::HashVotes;
+};
+
+}  // namespace
+
+BENCHMARK(BM_KdTreeBuild)->Arg(40000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_KdTreeGuidedNearest)->Args({40000, 0})->Args({40000, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Votes<rvloss::SortedVotes>)->Arg(1000)->Arg(50000);
+BENCHMARK(BM_Votes<rvloss::HashVotes>)->Arg(1000)->Arg(50000);
+BENCHMARK(BM_Compute<rvloss::DefaultPolicy>)
+    ->ArgsProduct({{10000, 40000, 80000, 100000}, {1, 2}})
+    ->ArgNames({"n", "threads"})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK(BM_Compute<HashPolicy>)
+    ->Args({40000, 1})
+    ->ArgNames({"n", "threads"})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK(BM_Refine)->Args({40000, 1})->ArgNames({"n", "threads"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Dbscan)->Args({40000, 1})->Args({40000, 2})->ArgNames({"n", "threads"})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+
+BENCHMARK_MAIN();

@@ -1,0 +1,154 @@
+// rvloss_demo: RVLoss on a LiDAR pair, with the end-point error of the guidance and of the
+// refined rigid and free-form flows.
+//
+//   rvloss_demo                 synthetic scene generated in code (ground removed, moving
+//                               cars and trucks, static structures), guidance = a half-trained
+//                               predictor: 0.7 x ground truth + 0.08 m noise
+//   rvloss_demo --data DIR      a real pair laid out like shared/data/av2-demo: pc0 pc1 ground0
+//                               ground1 flow0 estimate0 (.npy); estimate0 is the guidance
+// Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --eps E (0.5 m)
+//          --min-points M (5)  --seed N (1)  --forward-only
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <rvloss/npy.hpp>
+#include <rvloss/rvloss.hpp>
+#include <rvloss/synthetic_scene.hpp>
+#include <string>
+
+namespace {
+
+using Cloud = Eigen::Matrix<float, Eigen::Dynamic, 3>;
+
+struct Pair {
+  Cloud P0, P1, F0, gt0;
+  std::string name;
+};
+
+struct Args {
+  std::string data;
+  rvloss::Options opt;
+  double eps = 0.5;
+  int min_points = 5;
+  std::uint64_t seed = 1;
+};
+
+[[noreturn]] void usage(const std::string& why) {
+  std::fprintf(stderr,
+               "rvloss_demo: %s\nusage: rvloss_demo [--data DIR] [--k K] [--step S] "
+               "[--threads T] [--eps E] [--min-points M] [--seed N] [--forward-only]\n",
+               why.c_str());
+  std::exit(2);
+}
+
+Args parse(int argc, char** argv) {
+  Args a;
+  for (int i = 1; i < argc; ++i) {
+    const std::string f = argv[i];
+    const bool has_value = i + 1 < argc;
+    if (f == "--forward-only") a.opt.bidirectional = false;
+    else if (!has_value) usage("missing value or unknown option " + f);
+    else if (f == "--data") a.data = argv[++i];
+    else if (f == "--k") a.opt.k = std::atoi(argv[++i]);
+    else if (f == "--step") a.opt.voting_step = std::atof(argv[++i]);
+    else if (f == "--threads") a.opt.num_threads = std::atoi(argv[++i]);
+    else if (f == "--eps") a.eps = std::atof(argv[++i]);
+    else if (f == "--min-points") a.min_points = std::atoi(argv[++i]);
+    else if (f == "--seed") a.seed = std::strtoull(argv[++i], nullptr, 10);
+    else usage("unknown option " + f);
+  }
+  return a;
+}
+
+/// Rows of `m` where `keep` is non-zero.
+Cloud select(const Cloud& m, const Eigen::VectorXi& keep) {
+  Cloud out(keep.sum(), 3);
+  for (Eigen::Index i = 0, r = 0; i < m.rows(); ++i)
+    if (keep[i]) out.row(r++) = m.row(i);
+  return out;
+}
+
+Pair synthetic(std::uint64_t seed) {
+  rvloss::SceneParams params;
+  params.seed = seed;
+  const rvloss::ScenePair s = rvloss::make_scene(params);
+  Pair p{s.P0.cast<float>(), s.P1.cast<float>(), Cloud(), s.flow0.cast<float>(),
+         "synthetic scene (seed " + std::to_string(seed) + ")"};
+  rvloss::SplitMix64 rng(seed + 1000);
+  p.F0 = 0.7f * p.gt0;
+  for (Eigen::Index i = 0; i < p.F0.rows(); ++i)
+    for (int a = 0; a < 3; ++a) p.F0(i, a) += static_cast<float>(0.08 * rng.gaussian());
+  return p;
+}
+
+Pair real(const std::string& dir) {
+  namespace npy = rvloss::npy;
+  const Eigen::VectorXi keep0 = 1 - npy::load_labels(dir + "/ground0.npy").array();
+  const Eigen::VectorXi keep1 = 1 - npy::load_labels(dir + "/ground1.npy").array();
+  Pair p;
+  p.P0 = select(npy::load_matrix<float>(dir + "/pc0.npy", 3), keep0);
+  p.P1 = select(npy::load_matrix<float>(dir + "/pc1.npy", 3), keep1);
+  p.F0 = select(npy::load_matrix<float>(dir + "/estimate0.npy", 3), keep0);
+  p.gt0 = select(npy::load_matrix<float>(dir + "/flow0.npy", 3), keep0);
+  p.name = dir + " (ground removed, estimate0 as guidance)";
+  return p;
+}
+
+/// Mean end-point error of `flow` on dynamic (|gt| >= 0.05 m per frame) and static points.
+void print_epe(const char* name, const Cloud& flow, const Cloud& gt) {
+  double sum[2] = {0, 0};
+  long count[2] = {0, 0};
+  for (Eigen::Index i = 0; i < gt.rows(); ++i) {
+    const int dynamic = gt.row(i).norm() >= 0.05f;
+    sum[dynamic] += static_cast<double>((flow.row(i) - gt.row(i)).norm());
+    ++count[dynamic];
+  }
+  auto mean = [&](int d) { return count[d] ? sum[d] / static_cast<double>(count[d]) : 0.0; };
+  std::printf("  %-22s %10.4f %10.4f\n", name, mean(1), mean(0));
+}
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const Args args = parse(argc, argv);
+  try {
+    auto t0 = std::chrono::steady_clock::now();
+    const Pair p = args.data.empty() ? synthetic(args.seed) : real(args.data);
+    std::printf("rvloss demo: %s\n", p.name.c_str());
+    std::printf("[1/3] loaded %td + %td points in %.1f ms\n", p.P0.rows(), p.P1.rows(),
+                ms_since(t0));
+
+    t0 = std::chrono::steady_clock::now();
+    const Eigen::VectorXi c0 = rvloss::dbscan(p.P0, args.eps, args.min_points, args.opt.num_threads);
+    const Eigen::VectorXi c1 = rvloss::dbscan(p.P1, args.eps, args.min_points, args.opt.num_threads);
+    std::printf("[2/3] DBSCAN (eps %.2f m, %d points): %d + %d clusters, %td + %td noise points "
+                "in %.1f ms\n",
+                args.eps, args.min_points, c0.maxCoeff() + 1, c1.maxCoeff() + 1,
+                (c0.array() < 0).count(), (c1.array() < 0).count(), ms_since(t0));
+
+    const auto r = rvloss::compute(p.P0, p.P1, p.F0, c0, c1, args.opt);
+    const rvloss::Timings& t = r.timings;
+    std::printf("[3/3] compute(): loss %.6f (%s, k %d, step %.3f m, %d threads) in %.1f ms\n",
+                static_cast<double>(r.loss), args.opt.bidirectional ? "bidirectional" : "forward",
+                args.opt.k, args.opt.voting_step, rvloss::resolve_threads(args.opt.num_threads),
+                1e3 * t.total);
+    std::printf("      stages (ms): trees %.1f, stage-1 NN %.1f, stage-1 votes %.1f, stage-2 %.1f, "
+                "free-form %.1f, backward NN %.1f, loss %.1f\n",
+                1e3 * t.trees, 1e3 * t.stage1, 1e3 * t.vote1, 1e3 * t.stage2, 1e3 * t.free,
+                1e3 * t.backward_nn, 1e3 * t.loss);
+    std::printf("end-point error of P0's flow (m)  dynamic     static\n");
+    print_epe("guidance F0", p.F0, p.gt0);
+    print_epe("rigid T0''", r.rigid0, p.gt0);
+    print_epe("free-form F0''", r.free0, p.gt0);
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rvloss_demo: %s\n", e.what());
+    return 1;
+  }
+}

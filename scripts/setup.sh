@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Installs what rvloss needs on Debian/Ubuntu when it is missing: the compiler tool chain,
+# Eigen, nanoflann, doctest, Google Benchmark (Debian packages) and numpy + scipy (parity tests).
+# Sourced by demo.sh and test.sh; safe to run again.
+set -euo pipefail
+
+as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+
+packages=(cmake g++ make libeigen3-dev libnanoflann-dev doctest-dev libbenchmark-dev python3)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  as_root apt-get update -qq
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+if [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] && ! python3 -c "import numpy, scipy" 2>/dev/null; then
+  echo "setup: installing numpy and scipy"
+  if ! python3 -m pip --version >/dev/null 2>&1; then
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-numpy python3-scipy >/dev/null
+  else
+    python3 -m pip install --quiet numpy scipy 2>/dev/null ||
+      python3 -m pip install --quiet --break-system-packages numpy scipy
+  fi
+fi

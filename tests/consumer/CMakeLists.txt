@@ -1,0 +1,21 @@
+# A tiny downstream project. RVLOSS_CONSUME=package: find_package(rvloss) from an install
+# (CMAKE_PREFIX_PATH); RVLOSS_CONSUME=subdirectory: add_subdirectory(RVLOSS_SOURCE_DIR).
+cmake_minimum_required(VERSION 3.21)
+project(rvloss_consumer LANGUAGES CXX)
+
+set(RVLOSS_CONSUME "package" CACHE STRING "package or subdirectory")
+if(RVLOSS_CONSUME STREQUAL "subdirectory")
+  add_subdirectory(${RVLOSS_SOURCE_DIR} rvloss)
+  foreach(target rvloss_tests rvloss_bench rvloss_demo)
+    if(TARGET ${target})
+      message(FATAL_ERROR "${target} must not be built when rvloss is a subdirectory")
+    endif()
+  endforeach()
+else()
+  find_package(rvloss 0.1 REQUIRED)
+endif()
+
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE rvloss::rvloss)
+enable_testing()
+add_test(NAME consumer COMMAND consumer)

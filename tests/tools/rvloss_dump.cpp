@@ -1,0 +1,92 @@
+// rvloss_dump: writes inputs and outputs of rvloss as .npy for the Python parity checks.
+//
+//   rvloss_dump scene N SEED OUTDIR          synthetic pair (bench/bench_scene.hpp): P0 P1 F0 c0 c1
+//   rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS
+//   rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] [--float]
+//                                    [--threads T]
+// compute reads P0 P1 F0 c0 c1 from INDIR and writes loss grad rigid0 free0 flow1 rigid1 free1
+// nn (float64, int32 for nn) to OUTDIR and prints the loss and the stage times.
+
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <rvloss/npy.hpp>
+#include <rvloss/rvloss.hpp>
+#include <string>
+
+#include "../../bench/bench_scene.hpp"
+
+namespace {
+
+[[noreturn]] void usage() {
+  std::fprintf(stderr,
+               "usage: rvloss_dump scene N SEED OUTDIR\n"
+               "       rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS\n"
+               "       rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] "
+               "[--float] [--threads T]\n");
+  std::exit(2);
+}
+
+template <class Scalar>
+int run_compute(const std::string& in, const std::string& out, const rvloss::Options& opt) {
+  namespace npy = rvloss::npy;
+  const auto P0 = npy::load_matrix<Scalar>(in + "/P0.npy", 3);
+  const auto P1 = npy::load_matrix<Scalar>(in + "/P1.npy", 3);
+  const auto F0 = npy::load_matrix<Scalar>(in + "/F0.npy", 3);
+  const Eigen::VectorXi c0 = npy::load_labels(in + "/c0.npy"), c1 = npy::load_labels(in + "/c1.npy");
+  const auto r = rvloss::compute(P0, P1, F0, c0, c1, opt);
+  npy::save_matrix(out + "/loss.npy", Eigen::VectorXd::Constant(1, static_cast<double>(r.loss)));
+  npy::save_matrix(out + "/grad.npy", r.grad.template cast<double>());
+  npy::save_matrix(out + "/rigid0.npy", r.rigid0.template cast<double>());
+  npy::save_matrix(out + "/free0.npy", r.free0.template cast<double>());
+  npy::save_matrix(out + "/flow1.npy", r.flow1.template cast<double>());
+  npy::save_matrix(out + "/rigid1.npy", r.rigid1.template cast<double>());
+  npy::save_matrix(out + "/free1.npy", r.free1.template cast<double>());
+  npy::save_matrix(out + "/nn.npy", r.nn);
+  std::printf("rvloss_dump: L0=%td L1=%td loss=%.9g total_s=%.4f\n", P0.rows(), P1.rows(),
+              static_cast<double>(r.loss), r.timings.total);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    if (argc < 2) usage();
+    const std::string mode = argv[1];
+    if (mode == "scene" && argc == 5) {
+      const auto p = bench::make_pair(std::stol(argv[2]), std::stoull(argv[3]));
+      const std::string out = argv[4];
+      rvloss::npy::save_matrix(out + "/P0.npy", p.P0);
+      rvloss::npy::save_matrix(out + "/P1.npy", p.P1);
+      rvloss::npy::save_matrix(out + "/F0.npy", p.F0);
+      rvloss::npy::save_matrix(out + "/c0.npy", p.c0);
+      rvloss::npy::save_matrix(out + "/c1.npy", p.c1);
+      return 0;
+    }
+    if (mode == "dbscan" && argc == 6) {
+      const auto P = rvloss::npy::load_matrix<double>(argv[2], 3);
+      rvloss::npy::save_matrix(argv[3], rvloss::dbscan(P, std::stod(argv[4]), std::stoi(argv[5])));
+      return 0;
+    }
+    if (mode == "compute" && argc >= 4) {
+      rvloss::Options opt;
+      bool use_float = false;
+      for (int a = 4; a < argc; ++a) {
+        const std::string f = argv[a];
+        if (f == "--step" && a + 1 < argc) opt.voting_step = std::stod(argv[++a]);
+        else if (f == "--k" && a + 1 < argc) opt.k = std::stoi(argv[++a]);
+        else if (f == "--threads" && a + 1 < argc) opt.num_threads = std::stoi(argv[++a]);
+        else if (f == "--no-bidirectional") opt.bidirectional = false;
+        else if (f == "--float") use_float = true;
+        else usage();
+      }
+      return use_float ? run_compute<float>(argv[2], argv[3], opt)
+                       : run_compute<double>(argv[2], argv[3], opt);
+    }
+    usage();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "rvloss_dump: %s\n", e.what());
+    return 1;
+  }
+}
