@@ -3,13 +3,21 @@
 /// Exact 3D nearest-neighbour search over nanoflann (1.4 API). The tree keeps its own packed
 /// copy of the points, so any cloud view can be indexed. Ties between equidistant points go to
 /// the smallest index, so the answer does not depend on traversal order or on a search hint.
+///
+/// nanoflann builds the tree (and answers `knn` and `radius_visit`); `nearest` runs on a flat
+/// copy of it: children stored side by side with their bounding boxes, and per node an "outer
+/// box" that every point outside the node lies on or beyond. A search scans the leaf that the
+/// query falls in, then climbs, searching the siblings that the best ball reaches, until the
+/// ball fits inside the outer box of the current node. A hint only says where to look first.
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <memory>
 #include <nanoflann.hpp>
+#include <utility>
 #include <vector>
 
 #include "rvloss/errors.hpp"
@@ -28,66 +36,52 @@ class KdTree {
   /// Indexes the cloud `Q` (any type with `traits`); `Q` may be released afterwards.
   template <class Cloud>
   explicit KdTree(const Cloud& Q, std::size_t leaf_size = 10)
-      : KdTree(traits::size(Q), [&](Eigen::Index i) { return traits::point(Q, i); },
-               leaf_size) {}
+      : KdTree(
+            traits::size(Q), [&](Eigen::Index i) { return traits::point(Q, i); }, leaf_size) {}
 
   /// Indexes `n` points produced by `point(i)` (for derived clouds such as `P + F`).
   template <class PointFn>
   KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 10)
-      : xyz_(static_cast<std::size_t>(3 * n)), adaptor_{&xyz_} {
-    detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max(), "cloud",
+      : n_(static_cast<std::size_t>(n)), stride_(n_), xyz_(3 * n_), adaptor_{&xyz_, &stride_} {
+    // Padding leaves to even lengths takes up to twice as many positions as points.
+    detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2, "cloud",
                     "too many points for a 32-bit index: ", n);
-    for (Eigen::Index i = 0; i < n; ++i) {
-      const Vec3 p = point(i).template cast<Scalar>();
-      const auto o = static_cast<std::size_t>(3 * i);
-      xyz_[o] = p.x();
-      xyz_[o + 1] = p.y();
-      xyz_[o + 2] = p.z();
+    for (std::size_t i = 0; i < n_; ++i) {
+      const Vec3 p = point(static_cast<Eigen::Index>(i)).template cast<Scalar>();
+      for (std::size_t a = 0; a < 3; ++a) xyz_[a * n_ + i] = p[static_cast<Eigen::Index>(a)];
     }
-    tree_ = std::make_unique<Tree>(3, adaptor_,
-                                   nanoflann::KDTreeSingleIndexAdaptorParams(leaf_size));
+    tree_ =
+        std::make_unique<Tree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(leaf_size));
+    if (n_ > 0) build();
   }
 
   KdTree(const KdTree&) = delete;
   KdTree& operator=(const KdTree&) = delete;
 
   /// Number of indexed points.
-  Eigen::Index size() const { return static_cast<Eigen::Index>(xyz_.size() / 3); }
-  bool empty() const { return xyz_.empty(); }
+  Eigen::Index size() const { return static_cast<Eigen::Index>(n_); }
+  bool empty() const { return n_ == 0; }
 
   /// Coordinates of indexed point `i`.
   Vec3 point(Index i) const {
-    const std::size_t o = 3 * std::size_t{i};
-    return {xyz_[o], xyz_[o + 1], xyz_[o + 2]};
+    const std::size_t p = inv_[i];
+    return {xyz_[p], xyz_[stride_ + p], xyz_[2 * stride_ + p]};
   }
 
   /// Squared distance from `q` to point `i`, in the arithmetic the search uses.
   Scalar squared_distance(const Scalar* q, Index i) const {
-    const Scalar* p = &xyz_[3 * std::size_t{i}];
-    Scalar d = Scalar(0);
-    for (int a = 0; a < 3; ++a) {
-      const Scalar diff = q[a] - p[a];
-      d += diff * diff;
-    }
-    return d;
+    const std::size_t p = inv_[i];
+    const Scalar dx = q[0] - xyz_[p], dy = q[1] - xyz_[stride_ + p],
+                 dz = q[2] - xyz_[2 * stride_ + p];
+    return dx * dx + dy * dy + dz * dz;
   }
 
   /// Index of the nearest point to `q` (tree must not be empty).
-  Index nearest(const Vec3& q) const {
-    Nearest result;
-    tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
-    return result.index;
-  }
+  Index nearest(const Vec3& q) const { return search(q, 0); }
 
-  /// Same answer as `nearest(q)`; point `hint` (any valid index, ideally close to the answer)
-  /// bounds the search from the start.
-  Index nearest(const Vec3& q, Index hint) const {
-    Nearest result;
-    result.index = hint;
-    result.dist = squared_distance(q.data(), hint);
-    tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
-    return result.index;
-  }
+  /// Same answer as `nearest(q)`; the search starts near point `hint` (any valid index,
+  /// ideally close to the answer).
+  Index nearest(const Vec3& q, Index hint) const { return search(q, start_[hint]); }
 
   /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads.
   template <class QueryFn>
@@ -103,21 +97,26 @@ class KdTree {
     nanoflann::KNNResultSet<Scalar, Index, std::size_t> result(k);
     result.init(indices, squared_dists);
     tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
+    for (std::size_t j = 0; j < result.size(); ++j) indices[j] = perm_[indices[j]];
     return result.size();
   }
 
   /// Calls `visit(index)` for every point with squared distance <= `radius_sq` from `q`.
   template <class Visit>
   void radius_visit(const Vec3& q, Scalar radius_sq, Visit&& visit) const {
-    Radius<Visit> result{radius_sq, visit};
+    Radius<Visit> result{radius_sq, visit, perm_.data(),
+                         std::nextafter(radius_sq, std::numeric_limits<Scalar>::max())};
     tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
   }
 
  private:
+  /// nanoflann's view of the coordinates (all x, then all y, then all z): the input order while
+  /// it builds, positions afterwards.
   struct Adaptor {
     const std::vector<Scalar>* xyz;
+    const std::size_t* stride;
     std::size_t kdtree_get_point_count() const { return xyz->size() / 3; }
-    Scalar kdtree_get_pt(Index i, std::size_t d) const { return (*xyz)[3 * std::size_t{i} + d]; }
+    Scalar kdtree_get_pt(Index i, std::size_t d) const { return (*xyz)[d * *stride + i]; }
     template <class BBox>
     bool kdtree_get_bbox(BBox&) const {
       return false;
@@ -125,24 +124,245 @@ class KdTree {
   };
   using Tree = nanoflann::KDTreeSingleIndexAdaptor<
       nanoflann::L2_Simple_Adaptor<Scalar, Adaptor, Scalar, Index>, Adaptor, 3, Index>;
+  using NodePtr = typename Tree::NodePtr;
 
-  /// Single-nearest result set: smallest (distance, index). `worstDist` is nudged above the
-  /// best distance so that nanoflann offers equidistant points for the index tie-break.
-  struct Nearest {
-    using DistanceType = Scalar;
-    Scalar dist = std::numeric_limits<Scalar>::max();
-    Index index = 0;
-    std::size_t size() const { return 1; }
-    bool full() const { return true; }
-    bool addPoint(Scalar d, Index i) {
-      if (d < dist || (d == dist && i < index)) {
-        dist = d;
-        index = i;
-      }
-      return true;
-    }
-    Scalar worstDist() const { return std::nextafter(dist, std::numeric_limits<Scalar>::max()); }
+  struct Box {
+    Scalar lo[3], hi[3];
   };
+  /// Bounding boxes of the points of nodes `2k` (lane 0) and `2k + 1` (lane 1).
+  struct PairBox {
+    Scalar lo[3][2], hi[3][2];
+  };
+  /// Node of the flat tree. Node 0 is the root and node 1 is unused; the children of an inner
+  /// node are adjacent at an even index, so the sibling of node `i` is `i ^ 1`.
+  struct Node {
+    Scalar cut;       ///< inner: the descent to a query's leaf takes child `a + (q[b] >= cut)`
+    std::uint32_t a;  ///< inner: first child; leaf: first position
+    std::uint32_t b;  ///< inner: split axis (0, 1 or 2); leaf: 3 + number of positions
+  };
+  struct Best {
+    Scalar dist;
+    Index pos;
+  };
+  struct Pending {
+    std::uint32_t node;
+    Scalar dist;  ///< squared distance to the node's box
+  };
+  static constexpr std::size_t kStack = 64;
+  /// A hinted search starts this many levels above the hint's leaf.
+  static constexpr int kHintLevels = 4;
+
+  /// Copies nanoflann's tree into `nodes_` and stores the points in leaf order: each leaf gets
+  /// an even run of positions, sorted by index and padded with a NaN point that never matches.
+  void build() {
+    const Scalar inf = std::numeric_limits<Scalar>::infinity();
+    struct Item {
+      NodePtr node;
+      std::uint32_t self, depth;
+    };
+    std::vector<Item> todo{{tree_->root_node, 0u, 0u}};
+    nodes_.resize(2);
+    parent_.assign(2, 0u);
+    std::size_t positions = 0;
+    while (!todo.empty()) {
+      const Item it = todo.back();
+      todo.pop_back();
+      depth_ = std::max<std::size_t>(depth_, it.depth);
+      if (!it.node->child1 && !it.node->child2) {
+        const auto& lr = it.node->node_type.lr;
+        nodes_[it.self] = {Scalar(0), static_cast<std::uint32_t>(lr.left),
+                           static_cast<std::uint32_t>(3 + lr.right - lr.left)};
+        positions += (lr.right - lr.left + 1) / 2 * 2;
+        continue;
+      }
+      const auto& sub = it.node->node_type.sub;
+      const auto c = static_cast<std::uint32_t>(nodes_.size());
+      nodes_[it.self] = {(sub.divlow + sub.divhigh) / 2, c,
+                         static_cast<std::uint32_t>(sub.divfeat)};
+      nodes_.resize(c + 2u);
+      parent_.resize(c + 2u, it.self);
+      todo.push_back({it.node->child2, c + 1u, it.depth + 1u});
+      todo.push_back({it.node->child1, c, it.depth + 1u});
+    }
+
+    std::vector<Scalar> xyz(3 * positions, std::numeric_limits<Scalar>::quiet_NaN());
+    std::vector<Box> boxes(nodes_.size());
+    std::vector<Index>& slots = tree_->vAcc;
+    perm_.assign(positions, std::numeric_limits<Index>::max());
+    inv_.resize(n_);
+    start_.resize(n_);
+    std::uint32_t next = 0;
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      Node& leaf = nodes_[i];
+      if (i == 1 || leaf.b < 3) continue;
+      const std::uint32_t count = leaf.b - 3;
+      std::sort(slots.begin() + leaf.a, slots.begin() + leaf.a + count);
+      auto start = static_cast<std::uint32_t>(i);
+      for (int up = 0; up < kHintLevels; ++up) start = parent_[start];
+      Box& box = boxes[i];
+      box = {{inf, inf, inf}, {-inf, -inf, -inf}};
+      for (std::uint32_t k = 0; k < count; ++k) {
+        const Index original = slots[leaf.a + k];
+        const std::uint32_t p = next + k;
+        perm_[p] = original;
+        inv_[original] = p;
+        start_[original] = start;
+        slots[leaf.a + k] = p;
+        for (std::size_t a = 0; a < 3; ++a) {
+          const Scalar v = xyz_[a * n_ + original];
+          xyz[a * positions + p] = v;
+          box.lo[a] = std::min(box.lo[a], v);
+          box.hi[a] = std::max(box.hi[a], v);
+        }
+      }
+      leaf.a = next;
+      leaf.b = 3 + (count + 1) / 2 * 2;
+      next += leaf.b - 3;
+    }
+    xyz_.swap(xyz);
+    stride_ = positions;
+
+    for (std::size_t i = nodes_.size(); i-- > 0;) {
+      const Node& nd = nodes_[i];
+      if (i == 1 || nd.b >= 3) continue;
+      for (std::size_t a = 0; a < 3; ++a) {
+        boxes[i].lo[a] = std::min(boxes[nd.a].lo[a], boxes[nd.a + 1].lo[a]);
+        boxes[i].hi[a] = std::max(boxes[nd.a].hi[a], boxes[nd.a + 1].hi[a]);
+      }
+    }
+    pairs_.resize(nodes_.size() / 2);
+    for (std::size_t i = 0; i < nodes_.size(); ++i)
+      for (std::size_t a = 0; a < 3; ++a) {
+        pairs_[i / 2].lo[a][i % 2] = boxes[i].lo[a];
+        pairs_[i / 2].hi[a][i % 2] = boxes[i].hi[a];
+      }
+
+    // The points outside a child are those of its sibling, beyond the sibling's box face on
+    // the split axis, and those outside the parent.
+    outer_.resize(nodes_.size());
+    outer_[0] = {{-inf, -inf, -inf}, {inf, inf, inf}};
+    for (std::size_t i = 0; i < nodes_.size(); ++i) {
+      if (i == 1 || nodes_[i].b >= 3) continue;
+      const std::uint32_t c = nodes_[i].a, d = nodes_[i].b;
+      outer_[c] = outer_[c + 1] = outer_[i];
+      outer_[c].hi[d] = std::min(outer_[i].hi[d], boxes[c + 1].lo[d]);
+      outer_[c + 1].lo[d] = std::max(outer_[i].lo[d], boxes[c].hi[d]);
+    }
+  }
+
+  static Scalar min(Scalar a, Scalar b) { return b < a ? b : a; }
+
+  /// Distance from `v` to [lo, hi]; never above the computed distance to a value inside.
+  static Scalar gap(Scalar v, Scalar lo, Scalar hi) {
+    const Scalar below = lo - v, above = v - hi;
+    const Scalar g = below > above ? below : above;
+    return (g + std::abs(g)) / 2;  // max(g, 0) without a branch
+  }
+
+  /// Squared distance from `q` to the box of node `i`; never above that of a point inside.
+  Scalar box_distance(const Scalar* q, std::uint32_t i) const {
+    const PairBox& b = pairs_[i / 2];
+    const std::uint32_t k = i % 2;
+    const Scalar dx = gap(q[0], b.lo[0][k], b.hi[0][k]), dy = gap(q[1], b.lo[1][k], b.hi[1][k]),
+                 dz = gap(q[2], b.lo[2][k], b.hi[2][k]);
+    return dx * dx + dy * dy + dz * dz;
+  }
+
+  /// Whether every point outside node `i` is farther than `dist` (squared) from `q`.
+  bool encloses(const Scalar* q, std::uint32_t i, Scalar dist) const {
+    const Box& o = outer_[i];
+    const Scalar m =
+        min(min(min(q[0] - o.lo[0], o.hi[0] - q[0]), min(q[1] - o.lo[1], o.hi[1] - q[1])),
+            min(q[2] - o.lo[2], o.hi[2] - q[2]));
+    return m > 0 && m * m > dist;
+  }
+
+  /// Runs the search with a stack deep enough for the tree.
+  Index search(const Vec3& q, std::uint32_t start) const {
+    if (depth_ < kStack) {
+      Pending stack[kStack];
+      return search(q, start, stack);
+    }
+    std::vector<Pending> stack(depth_ + 1);
+    return search(q, start, stack.data());
+  }
+
+  /// From node `start`, climbs to a node whose outer box holds `q` and descends to the leaf of
+  /// `q`; then searches it and the siblings of its ancestors as the file comment describes
+  /// (nearer child first, skipping boxes beyond the best ball). Returns the original index.
+  Index search(const Vec3& query, std::uint32_t start, Pending* stack) const {
+    const Scalar q[3] = {query[0], query[1], query[2]};
+    const Node* nodes = nodes_.data();
+    const PairBox* pairs = pairs_.data();
+    const Scalar* x = xyz_.data();
+    const Scalar* y = x + stride_;
+    const Scalar* z = y + stride_;
+    const Index* perm = perm_.data();
+    Best best{std::numeric_limits<Scalar>::infinity(), 0};
+    const auto scan = [&](const Node& leaf) {
+      const std::uint32_t end = leaf.a + leaf.b - 3;
+      Scalar bd = std::numeric_limits<Scalar>::infinity();
+      std::uint32_t bp = leaf.a;
+      for (std::uint32_t p = leaf.a; p < end; p += 2) {
+        const Scalar *px = x + p, *py = y + p, *pz = z + p;
+        Scalar d[2];
+        for (std::size_t k = 0; k < 2; ++k) {
+          const Scalar dx = q[0] - px[k], dy = q[1] - py[k], dz = q[2] - pz[k];
+          d[k] = dx * dx + dy * dy + dz * dz;
+        }
+        const auto second = static_cast<std::uint32_t>(d[1] < d[0]);
+        const Scalar m = min(d[0], d[1]);
+        const std::uint32_t closer = 0u - static_cast<std::uint32_t>(m < bd);
+        bp ^= (bp ^ (p + second)) & closer;  // branch-free bp = closer ? p + second : bp
+        bd = min(bd, m);
+      }
+      if (bd < best.dist || (bd == best.dist && perm[bp] < perm[best.pos])) best = {bd, bp};
+    };
+
+    std::uint32_t i = start;
+    while (i != 0 && !encloses(q, i, Scalar(0))) i = parent_[i];
+    while (nodes[i].b < 3)
+      i = nodes[i].a + static_cast<std::uint32_t>(q[nodes[i].b] >= nodes[i].cut);
+    std::size_t top = 0;
+    stack[top++] = {i, Scalar(0)};
+    for (;;) {
+      while (top > 0) {
+        const Pending cur = stack[--top];
+        if (cur.dist > best.dist) continue;
+        std::uint32_t n = cur.node;
+        while (nodes[n].b < 3) {
+          const PairBox& b = pairs[nodes[n].a / 2];
+          Scalar d[2];
+          for (std::size_t k = 0; k < 2; ++k) {
+            const Scalar dx = gap(q[0], b.lo[0][k], b.hi[0][k]),
+                         dy = gap(q[1], b.lo[1][k], b.hi[1][k]),
+                         dz = gap(q[2], b.lo[2][k], b.hi[2][k]);
+            d[k] = dx * dx + dy * dy + dz * dz;
+          }
+          std::uint32_t near = nodes[n].a, far = near + 1;
+          Scalar dn = d[0], df = d[1];
+          if (df < dn) {
+            std::swap(near, far);
+            std::swap(dn, df);
+          }
+          if (df <= best.dist) stack[top++] = {far, df};
+          if (dn > best.dist) break;
+          n = near;
+        }
+        if (nodes[n].b >= 3) scan(nodes[n]);
+      }
+      for (;;) {
+        if (i == 0 || encloses(q, i, best.dist)) return perm[best.pos];
+        const std::uint32_t sibling = i ^ 1u;
+        i = parent_[i];
+        const Scalar d = box_distance(q, sibling);
+        if (d <= best.dist) {
+          stack[top++] = {sibling, d};
+          break;
+        }
+      }
+    }
+  }
 
   template <class Visit>
   struct Radius {
@@ -151,16 +371,26 @@ class KdTree {
     Visit& visit;
     std::size_t size() const { return 0; }
     bool full() const { return true; }
+    const Index* original;
     bool addPoint(Scalar d, Index i) {
-      if (d <= radius_sq) visit(i);
+      if (d <= radius_sq) visit(original[i]);
       return true;
     }
-    Scalar worstDist() const {
-      return std::nextafter(radius_sq, std::numeric_limits<Scalar>::max());
-    }
+    Scalar worst;  ///< the next value above radius_sq
+    Scalar worstDist() const { return worst; }
   };
 
-  std::vector<Scalar> xyz_;
+  std::size_t n_;
+  std::size_t stride_;                ///< number of positions (padding included)
+  std::vector<Scalar> xyz_;           ///< x, then y, then z of the positions
+  std::vector<Index> perm_;           ///< position -> original index (padding: the maximum)
+  std::vector<Index> inv_;            ///< original index -> position
+  std::vector<std::uint32_t> start_;  ///< original index -> start node of a search it hints
+  std::vector<Node> nodes_;
+  std::vector<PairBox> pairs_;         ///< node boxes, two by two
+  std::vector<Box> outer_;             ///< per node: every point outside it is on or beyond a face
+  std::vector<std::uint32_t> parent_;  ///< per node (the root's is itself)
+  std::size_t depth_ = 0;              ///< depth of the deepest leaf (the root has depth 0)
   Adaptor adaptor_;
   std::unique_ptr<Tree> tree_;
 };

@@ -76,8 +76,7 @@ void check_cloud(const Cloud& cloud, const char* name, Eigen::Index rows = -1,
                  const char* rows_of = nullptr) {
   require(traits::dims(cloud) == 3, name, "expected 3 columns, got ", traits::dims(cloud));
   const Eigen::Index n = traits::size(cloud);
-  if (rows >= 0)
-    require(n == rows, name, "has ", n, " rows but ", rows_of, " has ", rows);
+  if (rows >= 0) require(n == rows, name, "has ", n, " rows but ", rows_of, " has ", rows);
   for (Eigen::Index i = 0; i < n; ++i) {
     const auto p = traits::point(cloud, i);
     require(std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z()), name,
