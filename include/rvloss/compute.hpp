@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <chrono>
 #include <cstdint>
+#include <memory>
 #include <type_traits>
 #include <vector>
 
@@ -38,8 +39,7 @@ struct Result {
 /// Clouds are any type with `traits` (Eigen N x 3 float or double, any storage order, Map,
 /// Ref, std::vector of 3-vectors). Throws rvloss::invalid_argument on bad input.
 template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
-Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1,
-                                          const CloudF0& F0,
+Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
                                           const Eigen::Ref<const Eigen::VectorXi>& c0,
                                           const Eigen::Ref<const Eigen::VectorXi>& c1,
                                           const Options& opt = {}, const Policy& policy = {}) {
@@ -53,35 +53,40 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1,
   detail::check_source(P0, "P0", F0, "F0", c0, "c0");
   detail::require(traits::size(P1) > 0, "P1", "is empty");
   detail::check_cloud(P1, "P1");
-  detail::require(c1.size() == traits::size(P1), "c1", "has ", c1.size(),
-                  " entries but P1 has ", traits::size(P1), " rows");
+  detail::require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
+                  traits::size(P1), " rows");
 
   Result<Scalar> r;
   Timings& t = r.timings;
   const Eigen::Index L0 = traits::size(P0), L1 = traits::size(P1);
   const int nt = resolve_threads(opt.num_threads);
 
-  auto t0 = std::chrono::steady_clock::now();
-  const KdTree<Scalar> tree1(P1);
-  t.trees += detail::seconds_since(t0);
-  // |Q - P| bounds every motion of both directions (it is symmetric in P and Q).
-  const double bound = detail::motion_bound(P0, tree1);
+  // |P1 - P0| bounds every motion of both directions; the plans check it against each step.
+  const double bound = detail::motion_bound(P0, P1);
   const VotePlan plan0 = make_plan(P0, c0, opt, policy, bound);
   VotePlan plan1;
   if (opt.bidirectional) plan1 = make_plan(P1, c1, opt, policy, bound);
 
-  detail::runoff(P0, tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t);
+  // The trees over P1, and for the backward direction over P0 + F0 and P0, built concurrently.
+  auto t0 = std::chrono::steady_clock::now();
+  std::unique_ptr<const KdTree<Scalar>> tree1, warped, tree0;
+  parallel_for(opt.bidirectional ? 3 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t which = b; which < e; ++which) {
+      if (which == 0) tree1 = std::make_unique<const KdTree<Scalar>>(P1);
+      if (which == 1)
+        warped = std::make_unique<const KdTree<Scalar>>(L0, [&](Eigen::Index i) -> Vec3 {
+          return traits::point(P0, i) + traits::point(F0, i);
+        });
+      if (which == 2) tree0 = std::make_unique<const KdTree<Scalar>>(P0);
+    }
+  });
+  t.trees += detail::seconds_since(t0);
+
+  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t);
   Eigen::MatrixX3d grad;
   double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
 
   if (opt.bidirectional) {
-    t0 = std::chrono::steady_clock::now();
-    const KdTree<Scalar> warped(L0, [&](Eigen::Index i) -> Vec3 {
-      return traits::point(P0, i) + traits::point(F0, i);
-    });
-    const KdTree<Scalar> tree0(P0);
-    t.trees += detail::seconds_since(t0);
-
     t0 = std::chrono::steady_clock::now();
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
@@ -90,14 +95,14 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1,
       for (std::size_t j = b; j < e; ++j) {
         const auto jj = static_cast<Eigen::Index>(j);
         const Vec3 q = traits::point(P1, jj);
-        prev = j == b ? warped.nearest(q) : warped.nearest(q, prev);
+        prev = j == b ? warped->nearest(q) : warped->nearest(q, prev);
         r.nn[jj] = static_cast<int>(prev);
         r.flow1.row(jj) = -traits::point(F0, prev).transpose();
       }
     });
     t.backward_nn += detail::seconds_since(t0);
 
-    detail::runoff(P1, tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t);
+    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t);
     t0 = std::chrono::steady_clock::now();
     Eigen::MatrixX3d grad1;
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);

@@ -22,7 +22,7 @@ namespace rvloss {
 /// Clusters of a source cloud with their voting parameters.
 struct VotePlan {
   ClusterIndex clusters;
-  std::vector<VoteParams> params;        ///< per cluster
+  std::vector<VoteParams> params;         ///< per cluster
   std::vector<std::uint32_t> cluster_of;  ///< per position in `clusters.order`
 };
 
@@ -44,22 +44,22 @@ inline double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-/// Per-axis bound on |Q - P| in x and y: every motion any stage can produce lies within it.
-template <class Scalar, class Cloud>
-double motion_bound(const Cloud& P, const KdTree<Scalar>& Q) {
-  Eigen::Vector2d pmin = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
-  Eigen::Vector2d pmax = -pmin, qmin = pmin, qmax = -pmin;
-  for (Eigen::Index i = 0; i < traits::size(P); ++i) {
-    const Eigen::Vector2d p = traits::point(P, i).template head<2>().template cast<double>();
-    pmin = pmin.cwiseMin(p);
-    pmax = pmax.cwiseMax(p);
-  }
-  for (Eigen::Index i = 0; i < Q.size(); ++i) {
-    const Eigen::Vector2d q =
-        Q.point(static_cast<std::uint32_t>(i)).template head<2>().template cast<double>();
-    qmin = qmin.cwiseMin(q);
-    qmax = qmax.cwiseMax(q);
-  }
+/// Bound on |Q - P| in x and y over all pairs of points: every motion any stage of a runoff
+/// vote of P against Q (or of Q against P) can produce lies within it, in metres.
+template <class CloudP, class CloudQ>
+double motion_bound(const CloudP& P, const CloudQ& Q) {
+  auto extent = [](const auto& cloud, Eigen::Vector2d& lo, Eigen::Vector2d& hi) {
+    lo.setConstant(std::numeric_limits<double>::infinity());
+    hi = -lo;
+    for (Eigen::Index i = 0; i < traits::size(cloud); ++i) {
+      const Eigen::Vector2d p = traits::point(cloud, i).template head<2>().template cast<double>();
+      lo = lo.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+  };
+  Eigen::Vector2d pmin, pmax, qmin, qmax;
+  extent(P, pmin, pmax);
+  extent(Q, qmin, qmax);
   return std::max((qmax - pmin).maxCoeff(), (pmax - qmin).maxCoeff());
 }
 
@@ -106,9 +106,8 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
 /// Stage-1 guided NN motions of every point, by position in `plan.clusters.order`:
 /// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion.
 template <class Scalar, class CloudP, class CloudG>
-void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G,
-                    const VotePlan& plan, int threads, std::vector<std::uint32_t>& nn,
-                    std::vector<Key>& keys) {
+void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
+                    int threads, std::vector<std::uint32_t>& nn, std::vector<Key>& keys) {
   const auto& order = plan.clusters.order;
   nn.resize(order.size());
   keys.resize(order.size());
@@ -134,10 +133,9 @@ Candidates select_candidates(const VotePlan& plan, const std::vector<Key>& keys,
   Candidates out;
   out.offsets.resize(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
-    out.offsets[c + 1] =
-        out.offsets[c] + static_cast<std::uint32_t>(std::min<std::uint64_t>(
-                             static_cast<std::uint64_t>(plan.params[c].k),
-                             9ull * ci.cluster_size(c)));
+    out.offsets[c + 1] = out.offsets[c] + static_cast<std::uint32_t>(std::min<std::uint64_t>(
+                                              static_cast<std::uint64_t>(plan.params[c].k),
+                                              9ull * ci.cluster_size(c)));
   out.bins.resize(out.offsets[nc]);
   std::vector<std::uint32_t> kept(nc);
   const int t = resolve_threads(threads);
@@ -151,12 +149,14 @@ Candidates select_candidates(const VotePlan& plan, const std::vector<Key>& keys,
     Scratch& s = scratch[static_cast<std::size_t>(tid)];
     for (std::size_t c = b; c < e; ++c) {
       s.votes.clear();
-      for (std::uint32_t pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos) s.votes.add(keys[pos]);
+      for (std::uint32_t pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos)
+        s.votes.add(keys[pos]);
       s.votes.finalize();
       nms.select(s.votes, plan.params[c].k, s.peaks);
       if (s.peaks.empty() || s.peaks.size() > out.offsets[c + 1] - out.offsets[c])
-        throw std::logic_error("rvloss: the NMS policy must return between 1 and min(k, 9 * size) "
-                               "candidates for every cluster");
+        throw std::logic_error(
+            "rvloss: the NMS policy must return between 1 and min(k, 9 * size) "
+            "candidates for every cluster");
       kept[c] = static_cast<std::uint32_t>(s.peaks.size());
       std::copy(s.peaks.begin(), s.peaks.end(),
                 out.bins.begin() + static_cast<std::ptrdiff_t>(out.offsets[c]));
@@ -188,8 +188,8 @@ std::pair<VotePlan, Candidates> grf(const CloudP& P, const CloudQ& Q, const Clou
   detail::check_cloud(G, "G", traits::size(P), "P");
   detail::require(labels.size() == traits::size(P), "labels", "has ", labels.size(),
                   " entries but P has ", traits::size(P), " rows");
+  VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, Q));
   const KdTree<Scalar> tree(Q);
-  VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, tree));
   std::vector<std::uint32_t> nn;
   std::vector<Key> keys;
   guided_motions(P, tree, G, plan, opt.num_threads, nn, keys);

@@ -29,8 +29,7 @@ template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPol
 RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1& P1,
                                                const CloudF0& F0,
                                                const Eigen::Ref<const Eigen::VectorXi>& c0,
-                                               const Options& opt = {},
-                                               const Policy& policy = {}) {
+                                               const Options& opt = {}, const Policy& policy = {}) {
   using Scalar = traits::scalar_t<CloudP0>;
   static_assert(std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
@@ -42,10 +41,10 @@ RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1&
   detail::check_cloud(P1, "P1");
 
   RefineResult<Scalar> r;
+  const VotePlan plan = make_plan(P0, c0, opt, policy, detail::motion_bound(P0, P1));
   auto t0 = std::chrono::steady_clock::now();
   const KdTree<Scalar> tree1(P1);
   r.timings.trees += detail::seconds_since(t0);
-  const VotePlan plan = make_plan(P0, c0, opt, policy, detail::motion_bound(P0, tree1));
   detail::runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings);
   r.timings.total = detail::seconds_since(start);
   return r;

@@ -41,8 +41,8 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
   require(traits::size(P) > 0, p_name, "is empty");
   check_cloud(P, p_name);
   check_cloud(F, f_name, traits::size(P), p_name);
-  require(labels.size() == traits::size(P), c_name, "has ", labels.size(), " entries but ",
-          p_name, " has ", traits::size(P), " rows");
+  require(labels.size() == traits::size(P), c_name, "has ", labels.size(), " entries but ", p_name,
+          " has ", traits::size(P), " rows");
 }
 
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
@@ -74,12 +74,14 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   t0 = std::chrono::steady_clock::now();
   std::vector<std::size_t> block(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
-    block[c + 1] = block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
+    block[c + 1] =
+        block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
   std::vector<Key> keys2(block[nc]);
   std::vector<std::uint32_t> answers(block[nc]);
   parallel_for(block[nc], nt, 2048, [&](std::size_t b, std::size_t e, int) {
-    std::size_t c = static_cast<std::size_t>(std::upper_bound(block.begin(), block.end(), b) -
-                                             block.begin()) - 1;
+    std::size_t c =
+        static_cast<std::size_t>(std::upper_bound(block.begin(), block.end(), b) - block.begin()) -
+        1;
     for (std::size_t f = b; f < e; ++f) {
       while (f >= block[c + 1]) ++c;
       const std::size_t n = ci.cluster_size(c), local = f - block[c];
