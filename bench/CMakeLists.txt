@@ -1,5 +1,7 @@
 find_package(benchmark REQUIRED)
 
-add_executable(rvloss_bench bench_rvloss.cpp)
-target_link_libraries(rvloss_bench PRIVATE rvloss::rvloss benchmark::benchmark)
-rvloss_warnings(rvloss_bench)
+foreach(name rvloss hdbscan)
+  add_executable(${name}_bench bench_${name}.cpp)
+  target_link_libraries(${name}_bench PRIVATE rvloss::rvloss benchmark::benchmark)
+  rvloss_warnings(${name}_bench)
+endforeach()

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what rvloss needs on Debian/Ubuntu when it is missing: the compiler tool chain,
-# Eigen, nanoflann, doctest, Google Benchmark (Debian packages) and numpy + scipy (parity tests).
-# Sourced by demo.sh and test.sh; safe to run again.
+# Eigen, nanoflann, doctest, Google Benchmark (Debian packages) and the Python packages of the
+# parity tests.
+# Run by demo.sh and test.sh; safe to run again.
 set -euo pipefail
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
@@ -17,12 +18,14 @@ if [ "${#missing[@]}" -gt 0 ]; then
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 
-if [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] && ! python3 -c "import numpy, scipy" 2>/dev/null; then
-  echo "setup: installing numpy and scipy"
+# numpy + scipy (the numpy reference) and hdbscan + scikit-learn (HDBSCAN parity), from PyPI.
+if [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] &&
+  ! python3 -c "import numpy, scipy, hdbscan, sklearn" 2>/dev/null; then
+  echo "setup: installing numpy, scipy, hdbscan and scikit-learn"
   if ! python3 -m pip --version >/dev/null 2>&1; then
-    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-numpy python3-scipy >/dev/null
-  else
-    python3 -m pip install --quiet numpy scipy 2>/dev/null ||
-      python3 -m pip install --quiet --break-system-packages numpy scipy
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-pip >/dev/null
   fi
+  pkgs=(numpy scipy hdbscan scikit-learn)
+  python3 -m pip install --quiet "${pkgs[@]}" 2>/dev/null ||
+    python3 -m pip install --quiet --break-system-packages "${pkgs[@]}"
 fi

@@ -9,6 +9,7 @@ add_executable(rvloss_tests
   test_compute.cpp
   test_dbscan.cpp
   test_grf.cpp
+  test_hdbscan.cpp
   test_kdtree.cpp
   test_loss.cpp
   test_nms.cpp
@@ -25,10 +26,13 @@ rvloss_warnings(rvloss_tests)
 include(doctest)
 doctest_discover_tests(rvloss_tests)
 
-# Parity with the independent numpy + cKDTree implementation of SEMANTICS.md.
-add_executable(rvloss_dump tools/rvloss_dump.cpp)
-target_link_libraries(rvloss_dump PRIVATE rvloss::rvloss)
-rvloss_warnings(rvloss_dump)
+# Parity with the independent numpy + cKDTree implementation of SEMANTICS.md, and of
+# rvloss::hdbscan with the Python hdbscan package.
+foreach(tool rvloss_dump hdbscan_dump)
+  add_executable(${tool} tools/${tool}.cpp)
+  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  rvloss_warnings(${tool})
+endforeach()
 find_package(Python3 COMPONENTS Interpreter)
 if(Python3_FOUND)
   add_test(NAME parity_numpy_reference
@@ -37,6 +41,9 @@ if(Python3_FOUND)
                    --work ${CMAKE_CURRENT_BINARY_DIR}/parity)
   add_test(NAME parity_reference_selftest
            COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/reference.py)
+  add_test(NAME parity_hdbscan_package
+           COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/hdbscan_parity.py
+                   --driver $<TARGET_FILE:hdbscan_dump> --no-timing)
 endif()
 
 # Downstream use: find_package() on an install, and add_subdirectory() of the source tree.

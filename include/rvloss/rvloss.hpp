@@ -7,6 +7,7 @@
 #include "rvloss/dbscan.hpp"
 #include "rvloss/errors.hpp"
 #include "rvloss/grf.hpp"
+#include "rvloss/hdbscan.hpp"
 #include "rvloss/kdtree.hpp"
 #include "rvloss/loss.hpp"
 #include "rvloss/nms.hpp"
