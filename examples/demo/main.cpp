@@ -5,9 +5,11 @@
 //                               cars and trucks, static structures), guidance = a half-trained
 //                               predictor: 0.7 x ground truth + 0.08 m noise
 //   rvloss_demo --data DIR      a real pair laid out like shared/data/av2-demo: pc0 pc1 ground0
-//                               ground1 flow0 estimate0 (.npy); estimate0 is the guidance
-// Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --eps E (0.5 m)
-//          --min-points M (5)  --seed N (1)  --forward-only
+//                               ground1 flow0 estimate0 (.npy); ground points are dropped and
+//                               estimate0 is the guidance (the flow refined)
+// Clusters: --cluster hdbscan (default: OpenSceneFlow's HDBSCAN, min_cluster_size 20,
+//           cluster_selection_epsilon 0.7 m) or --cluster dbscan (--eps E 0.5 m, --min-points M 5)
+// Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --seed N (1)  --forward-only
 
 #include <chrono>
 #include <cstdio>
@@ -30,6 +32,7 @@ struct Pair {
 struct Args {
   std::string data;
   rvloss::Options opt;
+  std::string cluster = "hdbscan";
   double eps = 0.5;
   int min_points = 5;
   std::uint64_t seed = 1;
@@ -37,8 +40,9 @@ struct Args {
 
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
-               "rvloss_demo: %s\nusage: rvloss_demo [--data DIR] [--k K] [--step S] "
-               "[--threads T] [--eps E] [--min-points M] [--seed N] [--forward-only]\n",
+               "rvloss_demo: %s\nusage: rvloss_demo [--data DIR] [--cluster hdbscan|dbscan] "
+               "[--eps E] [--min-points M] [--k K] [--step S] [--threads T] [--seed N] "
+               "[--forward-only]\n",
                why.c_str());
   std::exit(2);
 }
@@ -48,17 +52,30 @@ Args parse(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string f = argv[i];
     const bool has_value = i + 1 < argc;
-    if (f == "--forward-only") a.opt.bidirectional = false;
-    else if (!has_value) usage("missing value or unknown option " + f);
-    else if (f == "--data") a.data = argv[++i];
-    else if (f == "--k") a.opt.k = std::atoi(argv[++i]);
-    else if (f == "--step") a.opt.voting_step = std::atof(argv[++i]);
-    else if (f == "--threads") a.opt.num_threads = std::atoi(argv[++i]);
-    else if (f == "--eps") a.eps = std::atof(argv[++i]);
-    else if (f == "--min-points") a.min_points = std::atoi(argv[++i]);
-    else if (f == "--seed") a.seed = std::strtoull(argv[++i], nullptr, 10);
-    else usage("unknown option " + f);
+    if (f == "--forward-only")
+      a.opt.bidirectional = false;
+    else if (!has_value)
+      usage("missing value or unknown option " + f);
+    else if (f == "--data")
+      a.data = argv[++i];
+    else if (f == "--cluster")
+      a.cluster = argv[++i];
+    else if (f == "--k")
+      a.opt.k = std::atoi(argv[++i]);
+    else if (f == "--step")
+      a.opt.voting_step = std::atof(argv[++i]);
+    else if (f == "--threads")
+      a.opt.num_threads = std::atoi(argv[++i]);
+    else if (f == "--eps")
+      a.eps = std::atof(argv[++i]);
+    else if (f == "--min-points")
+      a.min_points = std::atoi(argv[++i]);
+    else if (f == "--seed")
+      a.seed = std::strtoull(argv[++i], nullptr, 10);
+    else
+      usage("unknown option " + f);
   }
+  if (a.cluster != "hdbscan" && a.cluster != "dbscan") usage("--cluster must be hdbscan or dbscan");
   return a;
 }
 
@@ -109,6 +126,23 @@ void print_epe(const char* name, const Cloud& flow, const Cloud& gt) {
   std::printf("  %-22s %10.4f %10.4f\n", name, mean(1), mean(0));
 }
 
+/// Cluster labels of `P` (-1 = unclustered) with the method chosen on the command line.
+Eigen::VectorXi cluster(const Cloud& P, const Args& a) {
+  if (a.cluster == "dbscan") return rvloss::dbscan(P, a.eps, a.min_points, a.opt.num_threads);
+  rvloss::HdbscanParams h = rvloss::HdbscanParams::opensceneflow();
+  h.num_threads = a.opt.num_threads;
+  return rvloss::hdbscan(P, h);
+}
+
+std::string cluster_name(const Args& a) {
+  char buf[96];
+  if (a.cluster == "dbscan")
+    std::snprintf(buf, sizeof buf, "DBSCAN (eps %.2f m, %d points)", a.eps, a.min_points);
+  else
+    std::snprintf(buf, sizeof buf, "HDBSCAN (min_cluster_size 20, epsilon 0.7 m)");
+  return buf;
+}
+
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -125,11 +159,9 @@ int main(int argc, char** argv) {
                 ms_since(t0));
 
     t0 = std::chrono::steady_clock::now();
-    const Eigen::VectorXi c0 = rvloss::dbscan(p.P0, args.eps, args.min_points, args.opt.num_threads);
-    const Eigen::VectorXi c1 = rvloss::dbscan(p.P1, args.eps, args.min_points, args.opt.num_threads);
-    std::printf("[2/3] DBSCAN (eps %.2f m, %d points): %d + %d clusters, %td + %td noise points "
-                "in %.1f ms\n",
-                args.eps, args.min_points, c0.maxCoeff() + 1, c1.maxCoeff() + 1,
+    const Eigen::VectorXi c0 = cluster(p.P0, args), c1 = cluster(p.P1, args);
+    std::printf("[2/3] %s: %d + %d clusters, %td + %td unclustered points in %.1f ms\n",
+                cluster_name(args).c_str(), c0.maxCoeff() + 1, c1.maxCoeff() + 1,
                 (c0.array() < 0).count(), (c1.array() < 0).count(), ms_since(t0));
 
     const auto r = rvloss::compute(p.P0, p.P1, p.F0, c0, c1, args.opt);
@@ -138,10 +170,11 @@ int main(int argc, char** argv) {
                 static_cast<double>(r.loss), args.opt.bidirectional ? "bidirectional" : "forward",
                 args.opt.k, args.opt.voting_step, rvloss::resolve_threads(args.opt.num_threads),
                 1e3 * t.total);
-    std::printf("      stages (ms): trees %.1f, stage-1 NN %.1f, stage-1 votes %.1f, stage-2 %.1f, "
-                "free-form %.1f, backward NN %.1f, loss %.1f\n",
-                1e3 * t.trees, 1e3 * t.stage1, 1e3 * t.vote1, 1e3 * t.stage2, 1e3 * t.free,
-                1e3 * t.backward_nn, 1e3 * t.loss);
+    std::printf(
+        "      stages (ms): trees %.1f, stage-1 NN %.1f, stage-1 votes %.1f, stage-2 %.1f, "
+        "free-form %.1f, backward NN %.1f, loss %.1f\n",
+        1e3 * t.trees, 1e3 * t.stage1, 1e3 * t.vote1, 1e3 * t.stage2, 1e3 * t.free,
+        1e3 * t.backward_nn, 1e3 * t.loss);
     std::printf("end-point error of P0's flow (m)  dynamic     static\n");
     print_epe("guidance F0", p.F0, p.gt0);
     print_epe("rigid T0''", r.rigid0, p.gt0);
