@@ -37,8 +37,7 @@ void BM_KdTreeGuidedNearest(benchmark::State& state) {
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<Eigen::Index>(i);
   if (shuffled) {
     rvloss::SplitMix64 rng(3);
-    for (std::size_t i = order.size(); i > 1; --i)
-      std::swap(order[i - 1], order[rng.next() % i]);
+    for (std::size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[rng.next() % i]);
   }
   for (auto _ : state) {
     std::uint32_t acc = 0;
@@ -100,7 +99,8 @@ void BM_Refine(benchmark::State& state) {
   const auto& p = pair_of(state.range(0));
   rvloss::Options opt;
   opt.num_threads = static_cast<int>(state.range(1));
-  for (auto _ : state) benchmark::DoNotOptimize(rvloss::refine(p.P0, p.P1, p.F0, p.c0, opt).rigid.data());
+  for (auto _ : state)
+    benchmark::DoNotOptimize(rvloss::refine(p.P0, p.P1, p.F0, p.c0, opt).rigid.data());
 }
 
 void BM_Dbscan(benchmark::State& state) {
@@ -116,7 +116,10 @@ struct HashPolicy : rvloss::DefaultPolicy {
 }  // namespace
 
 BENCHMARK(BM_KdTreeBuild)->Arg(40000)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_KdTreeGuidedNearest)->Args({40000, 0})->Args({40000, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_KdTreeGuidedNearest)
+    ->Args({40000, 0})
+    ->Args({40000, 1})
+    ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Votes<rvloss::SortedVotes>)->Arg(1000)->Arg(50000);
 BENCHMARK(BM_Votes<rvloss::HashVotes>)->Arg(1000)->Arg(50000);
 BENCHMARK(BM_Compute<rvloss::DefaultPolicy>)
@@ -130,7 +133,11 @@ BENCHMARK(BM_Compute<HashPolicy>)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 BENCHMARK(BM_Refine)->Args({40000, 1})->ArgNames({"n", "threads"})->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_Dbscan)->Args({40000, 1})->Args({40000, 2})->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Dbscan)
+    ->Args({40000, 1})
+    ->Args({40000, 2})
+    ->ArgNames({"n", "threads"})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -57,8 +57,8 @@ inline Scene random_scene(std::uint64_t seed, int objects = 4, int per_object = 
   for (int p = 0; p < clutter; ++p, ++row) {
     const Eigen::Vector3d a(rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0, 3));
     s.P0.row(row) = a.transpose();
-    s.P1.row(row) = (a + Eigen::Vector3d(rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0))
-                        .transpose();
+    s.P1.row(row) =
+        (a + Eigen::Vector3d(rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0)).transpose();
     s.gt0.row(row).setZero();
     s.c0[row] = -1 - rng.below(3);
     s.c1[row] = -1;

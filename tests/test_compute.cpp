@@ -12,8 +12,8 @@ namespace {
 
 template <class R>
 bool same_labels(const R& a, const R& b) {
-  return a.rigid0 == b.rigid0 && a.free0 == b.free0 && a.rigid1 == b.rigid1 &&
-         a.free1 == b.free1 && a.nn == b.nn;
+  return a.rigid0 == b.rigid0 && a.free0 == b.free0 && a.rigid1 == b.rigid1 && a.free1 == b.free1 &&
+         a.nn == b.nn;
 }
 
 template <class R>
@@ -62,7 +62,8 @@ TEST_CASE("compute: a hand-checked bidirectional pair") {
   P0 << 0, 0, 0, 5, 0, 0;
   P1 << 1, 0, 0, 5, 2, 0, 5, 2.5, 0;
   F0 << 0.9, 0.1, 0, 0, 1.9, 0.2;
-  const Eigen::VectorXi c0 = Eigen::VectorXi::Constant(2, -1), c1 = Eigen::VectorXi::Constant(3, -1);
+  const Eigen::VectorXi c0 = Eigen::VectorXi::Constant(2, -1),
+                        c1 = Eigen::VectorXi::Constant(3, -1);
   const auto r = rvloss::compute(P0, P1, F0, c0, c1);
   CHECK(r.rigid0.row(0) == Eigen::RowVector3d(1, 0, 0));
   CHECK(r.rigid0.row(1) == Eigen::RowVector3d(0, 2, 0));
@@ -78,7 +79,8 @@ TEST_CASE("compute: a hand-checked bidirectional pair") {
   CHECK(r.loss == doctest::Approx(loss0 + loss1).epsilon(1e-12));
   auto u = [](Eigen::RowVector3d v) { return Eigen::RowVector3d(v / v.norm()); };
   const Eigen::RowVector3d g0 = u({-1, 1, 0}) * (1.0 + 2.0 / 3.0);
-  const Eigen::RowVector3d g1 = u({0, -0.1, 0.2}) - 2.0 / 3.0 * (u({0, 0.1, -0.2}) + u({0, 0.6, -0.2}));
+  const Eigen::RowVector3d g1 =
+      u({0, -0.1, 0.2}) - 2.0 / 3.0 * (u({0, 0.1, -0.2}) + u({0, 0.6, -0.2}));
   CHECK((r.grad.row(0) - g0).norm() < 1e-12);
   CHECK((r.grad.row(1) - g1).norm() < 1e-12);
   rvloss::Options fwd;
@@ -136,7 +138,8 @@ TEST_CASE("compute: every cloud view gives the same answer and float agrees with
   const Eigen::MatrixXd dyn = s.P0;  // dynamic columns, checked to be 3 at run time
   check_identical(rvloss::compute(dyn, s.P1, s.F0, s.c0, s.c1), ref);
 
-  const Eigen::MatrixX3f P0f = s.P0.cast<float>(), P1f = s.P1.cast<float>(), F0f = s.F0.cast<float>();
+  const Eigen::MatrixX3f P0f = s.P0.cast<float>(), P1f = s.P1.cast<float>(),
+                         F0f = s.F0.cast<float>();
   const auto rf = rvloss::compute(P0f, P1f, F0f, s.c0, s.c1);
   static_assert(std::is_same<decltype(rf.loss), float>::value, "");
   int same = 0;
@@ -173,8 +176,10 @@ TEST_CASE("compute: labels may be any int value") {
   const auto ref = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1);
   Eigen::VectorXi c0 = s.c0, c1 = s.c1;
   for (Eigen::Index i = 0; i < c0.size(); ++i) {
-    if (c0[i] >= 0) c0[i] = c0[i] == 3 ? std::numeric_limits<int>::max() : c0[i] * 1000003;
-    else c0[i] = std::numeric_limits<int>::min() + static_cast<int>(i);
+    if (c0[i] >= 0)
+      c0[i] = c0[i] == 3 ? std::numeric_limits<int>::max() : c0[i] * 1000003;
+    else
+      c0[i] = std::numeric_limits<int>::min() + static_cast<int>(i);
   }
   for (Eigen::Index i = 0; i < c1.size(); ++i) c1[i] = c1[i] < 0 ? -7 : c1[i] + 123456789;
   check_identical(rvloss::compute(s.P0, s.P1, s.F0, c0, c1), ref);
@@ -198,7 +203,8 @@ TEST_CASE("compute: custom step/k policies plug in without editing the library")
   const auto ci = rvloss::make_clusters(s.c0);
   for (std::size_t c = 0; c < ci.size(); ++c) {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-    for (auto pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos) sum += s.P0.row(ci.order[pos]).transpose();
+    for (auto pos = ci.offsets[c]; pos < ci.offsets[c + 1]; ++pos)
+      sum += s.P0.row(ci.order[pos]).transpose();
     const double step = 0.01 * std::max(1.0, (sum / ci.cluster_size(c)).head<2>().norm() / 10.0);
     const double bins = r.rigid0(ci.order[ci.offsets[c]], 0) / step;
     REQUIRE(std::abs(bins - std::round(bins)) < 1e-6);
@@ -223,12 +229,20 @@ TEST_CASE("compute: every error of SEMANTICS.md names its argument") {
   rvloss::Options opt;
   CHECK(arg_of([&] { rvloss::compute(empty, s.P1, empty, none, s.c1); }) == "P0");
   CHECK(arg_of([&] { rvloss::compute(s.P0, empty, s.F0, s.c0, none); }) == "P1");
-  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, Eigen::MatrixX3d(s.F0.topRows(5)), s.c0, s.c1); }) == "F0");
-  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, Eigen::VectorXi(s.c0.head(3)), s.c1); }) == "c0");
-  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, Eigen::VectorXi(s.c1.head(3))); }) == "c1");
-  CHECK(arg_of([&] { rvloss::compute(Eigen::MatrixXd::Zero(4, 2), s.P1, Eigen::MatrixXd::Zero(4, 2), Eigen::VectorXi::Zero(4), s.c1); }) == "P0");
-  for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
-                     -std::numeric_limits<double>::infinity()}) {
+  CHECK(arg_of([&] {
+          rvloss::compute(s.P0, s.P1, Eigen::MatrixX3d(s.F0.topRows(5)), s.c0, s.c1);
+        }) == "F0");
+  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, Eigen::VectorXi(s.c0.head(3)), s.c1); }) ==
+        "c0");
+  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, Eigen::VectorXi(s.c1.head(3))); }) ==
+        "c1");
+  CHECK(arg_of([&] {
+          rvloss::compute(Eigen::MatrixXd::Zero(4, 2), s.P1, Eigen::MatrixXd::Zero(4, 2),
+                          Eigen::VectorXi::Zero(4), s.c1);
+        }) == "P0");
+  for (double bad :
+       {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
+        -std::numeric_limits<double>::infinity()}) {
     Eigen::MatrixX3d P0 = s.P0, P1 = s.P1, F0 = s.F0;
     P0(7, 1) = bad;
     CHECK(arg_of([&] { rvloss::compute(P0, s.P1, s.F0, s.c0, s.c1); }) == "P0");
@@ -237,7 +251,8 @@ TEST_CASE("compute: every error of SEMANTICS.md names its argument") {
     F0(0, 0) = bad;
     CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, F0, s.c0, s.c1); }) == "F0");
   }
-  for (double step : {0.0, -0.01, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+  for (double step : {0.0, -0.01, std::numeric_limits<double>::quiet_NaN(),
+                      std::numeric_limits<double>::infinity()}) {
     opt = {};
     opt.voting_step = step;
     CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt); }) == "voting_step");
@@ -260,9 +275,13 @@ TEST_CASE("compute: every error of SEMANTICS.md names its argument") {
   opt.num_threads = -1;
   CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt); }) == "num_threads");
   struct BadPolicy : rvloss::DefaultPolicy {
-    rvloss::VoteParams params(const rvloss::ClusterInfo&, const rvloss::Options&) const { return {0.01, 0}; }
+    rvloss::VoteParams params(const rvloss::ClusterInfo&, const rvloss::Options&) const {
+      return {0.01, 0};
+    }
   };
-  CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, rvloss::Options{}, BadPolicy{}); }) == "k");
+  CHECK(arg_of([&] {
+          rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, rvloss::Options{}, BadPolicy{});
+        }) == "k");
   CHECK_THROWS_AS(rvloss::compute(empty, s.P1, empty, none, s.c1), std::invalid_argument);
 }
 
@@ -270,10 +289,12 @@ TEST_CASE("compute: a NaN deep inside a large cloud is reported with its row") {
   scenes::Rng rng(77);
   Eigen::MatrixX3f P(100000, 3);
   for (Eigen::Index i = 0; i < P.rows(); ++i)
-    P.row(i) << static_cast<float>(rng.uniform(-50, 50)), static_cast<float>(rng.uniform(-50, 50)), 1.f;
+    P.row(i) << static_cast<float>(rng.uniform(-50, 50)), static_cast<float>(rng.uniform(-50, 50)),
+        1.f;
   Eigen::MatrixX3f F = Eigen::MatrixX3f::Zero(P.rows(), 3);
   F(77777, 2) = std::numeric_limits<float>::quiet_NaN();
   const Eigen::VectorXi c = Eigen::VectorXi::Constant(P.rows(), -1);
-  CHECK_THROWS_WITH_AS(rvloss::compute(P, P, F, c, c), doctest::Contains("F0: non-finite value in row 77777"),
+  CHECK_THROWS_WITH_AS(rvloss::compute(P, P, F, c, c),
+                       doctest::Contains("F0: non-finite value in row 77777"),
                        rvloss::invalid_argument);
 }

@@ -19,10 +19,12 @@ std::vector<oracle::BinIx> keys_of(const rvloss::Candidates& cand, std::size_t c
 TEST_CASE("grf: a translated box votes its translation as top candidate") {
   scenes::Rng rng(1);
   Eigen::MatrixX3d P(300, 3);
-  for (int i = 0; i < 300; ++i) P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
+  for (int i = 0; i < 300; ++i)
+    P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
   const Eigen::RowVector3d t(0.37, -0.52, 0);
   const Eigen::MatrixX3d Q = P.rowwise() + t;
-  const Eigen::MatrixX3d G = Eigen::MatrixX3d::Zero(300, 3).rowwise() + Eigen::RowVector3d(0.3, -0.5, 0.1);
+  const Eigen::MatrixX3d G =
+      Eigen::MatrixX3d::Zero(300, 3).rowwise() + Eigen::RowVector3d(0.3, -0.5, 0.1);
   const auto [plan, cand] = rvloss::grf(P, Q, G, Eigen::VectorXi::Zero(300));
   REQUIRE(plan.clusters.size() == 1);
   REQUIRE(cand.offsets[1] >= 1);
@@ -34,8 +36,10 @@ TEST_CASE("grf: a translated box votes its translation as top candidate") {
 TEST_CASE("grf: a static scene with zero guidance gives the zero bin") {
   scenes::Rng rng(2);
   Eigen::MatrixX3d P(100, 3);
-  for (int i = 0; i < 100; ++i) P.row(i) << rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0, 2);
-  const auto [plan, cand] = rvloss::grf(P, P, Eigen::MatrixX3d::Zero(100, 3), Eigen::VectorXi::Zero(100));
+  for (int i = 0; i < 100; ++i)
+    P.row(i) << rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0, 2);
+  const auto [plan, cand] =
+      rvloss::grf(P, P, Eigen::MatrixX3d::Zero(100, 3), Eigen::VectorXi::Zero(100));
   REQUIRE(cand.bins.size() == 1);
   CHECK(keys_of(cand, 0).front() == oracle::BinIx{0, 0});
   CHECK(cand.bins[0].count == 100);
@@ -51,7 +55,8 @@ TEST_CASE("grf: candidates equal the brute-force oracle on random scenes (k_eff,
       const auto [plan, cand] = rvloss::grf(s.P0, s.P1, s.F0, s.c0, opt);
       const auto ref = oracle::runoff(s.P0, s.P1, s.F0, s.c0, opt.voting_step, k);
       REQUIRE(plan.clusters.size() == ref.candidates.size());
-      for (std::size_t c = 0; c < plan.clusters.size(); ++c) REQUIRE(keys_of(cand, c) == ref.candidates[c]);
+      for (std::size_t c = 0; c < plan.clusters.size(); ++c)
+        REQUIRE(keys_of(cand, c) == ref.candidates[c]);
     }
   }
 }

@@ -48,8 +48,10 @@ void check_against_brute(const Eigen::Matrix<S, Eigen::Dynamic, 3>& Q,
 }  // namespace
 
 TEST_CASE("kdtree: nearest equals brute force on random clouds (float and double)") {
-  check_against_brute<double>(random_cloud<double>(3000, 10, 0, 1), random_cloud<double>(500, 12, 0, 2));
-  check_against_brute<float>(random_cloud<float>(3000, 10, 0, 3), random_cloud<float>(500, 12, 0, 4));
+  check_against_brute<double>(random_cloud<double>(3000, 10, 0, 1),
+                              random_cloud<double>(500, 12, 0, 2));
+  check_against_brute<float>(random_cloud<float>(3000, 10, 0, 3),
+                             random_cloud<float>(500, 12, 0, 4));
 }
 
 TEST_CASE("kdtree: 1e5-metre coordinates") {
@@ -91,7 +93,8 @@ TEST_CASE("kdtree: knn, radius search and batched queries against brute force") 
     std::uint32_t idx[7];
     double dist[7];
     REQUIRE(tree.knn(q, 7, idx, dist) == 7);
-    for (int a = 0; a < 7; ++a) CHECK(dist[a] == doctest::Approx(sorted[static_cast<std::size_t>(a)]));
+    for (int a = 0; a < 7; ++a)
+      CHECK(dist[a] == doctest::Approx(sorted[static_cast<std::size_t>(a)]));
     const double r2 = 0.8;
     std::vector<std::uint32_t> found;
     tree.radius_visit(q, r2, [&](std::uint32_t j) { found.push_back(j); });
@@ -117,9 +120,8 @@ TEST_CASE("kdtree: single point and derived clouds") {
   const rvloss::KdTree<double> tree(one);
   CHECK(tree.size() == 1);
   CHECK(tree.nearest(Eigen::Vector3d(100, -4, 0)) == 0);
-  const rvloss::KdTree<float> sum(2, [](Eigen::Index i) {
-    return Eigen::Vector3f(static_cast<float>(i), 0, 0);
-  });
+  const rvloss::KdTree<float> sum(
+      2, [](Eigen::Index i) { return Eigen::Vector3f(static_cast<float>(i), 0, 0); });
   CHECK(sum.point(1) == Eigen::Vector3f(1, 0, 0));
   CHECK(sum.nearest(Eigen::Vector3f(0.9f, 0, 0)) == 1);
 }

@@ -12,7 +12,8 @@ TEST_CASE("refine: a rigid box translated by a known vector is recovered exactly
   Eigen::MatrixX3d P(n, 3), G(n, 3);
   for (int i = 0; i < n; ++i) {
     P.row(i) << rng.uniform(10, 14.5), rng.uniform(-3, -1), rng.uniform(0.2, 1.8);
-    G.row(i) << 0.81 + rng.uniform(-0.1, 0.1), 0.33 + rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1);
+    G.row(i) << 0.81 + rng.uniform(-0.1, 0.1), 0.33 + rng.uniform(-0.1, 0.1),
+        rng.uniform(-0.1, 0.1);
   }
   const Eigen::RowVector3d t(0.83, 0.31, 0.0);
   const Eigen::MatrixX3d Q = P.rowwise() + t;

@@ -12,8 +12,8 @@
 TEST_CASE("votes: keys order like (ix, iy) lexicographically and decode back") {
   const std::int32_t lo = std::numeric_limits<std::int32_t>::min() + 2;
   const std::int32_t hi = std::numeric_limits<std::int32_t>::max() - 2;
-  std::vector<std::pair<std::int32_t, std::int32_t>> v{{0, 0}, {-1, 5}, {-1, -5}, {3, -7},
-                                                       {lo, hi}, {hi, lo}, {2, 2}, {0, -1}};
+  std::vector<std::pair<std::int32_t, std::int32_t>> v{{0, 0},   {-1, 5},  {-1, -5}, {3, -7},
+                                                       {lo, hi}, {hi, lo}, {2, 2},   {0, -1}};
   scenes::Rng rng(3);
   for (int i = 0; i < 200; ++i) v.emplace_back(rng.below(41) - 20, rng.below(41) - 20);
   for (const auto& a : v) {
@@ -31,8 +31,8 @@ TEST_CASE("votes: quantize rounds half up, bins centred on multiples of step") {
   CHECK(rvloss::quantize(0.0049, 0.01) == 0);
   CHECK(rvloss::quantize(0.0051, 0.01) == 1);
   CHECK(rvloss::quantize(-0.0051, 0.01) == -1);
-  CHECK(rvloss::quantize(0.5, 1.0) == 1);    // floor(0.5 + 0.5)
-  CHECK(rvloss::quantize(-0.5, 1.0) == 0);   // floor(-0.5 + 0.5)
+  CHECK(rvloss::quantize(0.5, 1.0) == 1);   // floor(0.5 + 0.5)
+  CHECK(rvloss::quantize(-0.5, 1.0) == 0);  // floor(-0.5 + 0.5)
   CHECK(rvloss::quantize(-1.5, 1.0) == -1);
   CHECK(rvloss::quantize(1.234, 0.1) == 12);
 }

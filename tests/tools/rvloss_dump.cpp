@@ -5,7 +5,9 @@
 //   rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] [--float]
 //                                    [--threads T]
 // compute reads P0 P1 F0 c0 c1 from INDIR and writes loss grad rigid0 free0 flow1 rigid1 free1
-// nn (float64, int32 for nn) to OUTDIR and prints the loss and the stage times.
+// nn (float64, int32 for nn) to OUTDIR and prints the loss, the time and the peak memory.
+
+#include <sys/resource.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -17,6 +19,13 @@
 #include "../../bench/bench_scene.hpp"
 
 namespace {
+
+/// Peak resident set size of this process so far, MiB.
+double peak_rss_mib() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_maxrss) / 1024.0;
+}
 
 [[noreturn]] void usage() {
   std::fprintf(stderr,
@@ -33,8 +42,11 @@ int run_compute(const std::string& in, const std::string& out, const rvloss::Opt
   const auto P0 = npy::load_matrix<Scalar>(in + "/P0.npy", 3);
   const auto P1 = npy::load_matrix<Scalar>(in + "/P1.npy", 3);
   const auto F0 = npy::load_matrix<Scalar>(in + "/F0.npy", 3);
-  const Eigen::VectorXi c0 = npy::load_labels(in + "/c0.npy"), c1 = npy::load_labels(in + "/c1.npy");
+  const Eigen::VectorXi c0 = npy::load_labels(in + "/c0.npy"),
+                        c1 = npy::load_labels(in + "/c1.npy");
+  const double rss_inputs = peak_rss_mib();
   const auto r = rvloss::compute(P0, P1, F0, c0, c1, opt);
+  const double rss_compute = peak_rss_mib();
   npy::save_matrix(out + "/loss.npy", Eigen::VectorXd::Constant(1, static_cast<double>(r.loss)));
   npy::save_matrix(out + "/grad.npy", r.grad.template cast<double>());
   npy::save_matrix(out + "/rigid0.npy", r.rigid0.template cast<double>());
@@ -43,8 +55,10 @@ int run_compute(const std::string& in, const std::string& out, const rvloss::Opt
   npy::save_matrix(out + "/rigid1.npy", r.rigid1.template cast<double>());
   npy::save_matrix(out + "/free1.npy", r.free1.template cast<double>());
   npy::save_matrix(out + "/nn.npy", r.nn);
-  std::printf("rvloss_dump: L0=%td L1=%td loss=%.9g total_s=%.4f\n", P0.rows(), P1.rows(),
-              static_cast<double>(r.loss), r.timings.total);
+  std::printf(
+      "rvloss_dump: L0=%td L1=%td loss=%.9g total_s=%.4f peak_rss_mib: inputs=%.1f "
+      "after_compute=%.1f\n",
+      P0.rows(), P1.rows(), static_cast<double>(r.loss), r.timings.total, rss_inputs, rss_compute);
   return 0;
 }
 
@@ -74,12 +88,18 @@ int main(int argc, char** argv) {
       bool use_float = false;
       for (int a = 4; a < argc; ++a) {
         const std::string f = argv[a];
-        if (f == "--step" && a + 1 < argc) opt.voting_step = std::stod(argv[++a]);
-        else if (f == "--k" && a + 1 < argc) opt.k = std::stoi(argv[++a]);
-        else if (f == "--threads" && a + 1 < argc) opt.num_threads = std::stoi(argv[++a]);
-        else if (f == "--no-bidirectional") opt.bidirectional = false;
-        else if (f == "--float") use_float = true;
-        else usage();
+        if (f == "--step" && a + 1 < argc)
+          opt.voting_step = std::stod(argv[++a]);
+        else if (f == "--k" && a + 1 < argc)
+          opt.k = std::stoi(argv[++a]);
+        else if (f == "--threads" && a + 1 < argc)
+          opt.num_threads = std::stoi(argv[++a]);
+        else if (f == "--no-bidirectional")
+          opt.bidirectional = false;
+        else if (f == "--float")
+          use_float = true;
+        else
+          usage();
       }
       return use_float ? run_compute<float>(argv[2], argv[3], opt)
                        : run_compute<double>(argv[2], argv[3], opt);
