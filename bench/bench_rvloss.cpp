@@ -1,11 +1,16 @@
-// Google Benchmark suite: components and compute() at 10k, 40k, 100k points, 1 and 2 threads.
-// Run: build/bench/rvloss_bench [--benchmark_filter=...]
+// Google Benchmark suite: components and compute() at 10k, 40k, 80k, 100k points, 1 and 2
+// threads. Run: build/bench/rvloss_bench [--benchmark_filter=...]
+// With RVLOSS_BENCH_DATA=DIR (P0 P1 F0 c0 c1 .npy, as written by `rvloss_dump scene`) it also
+// times compute() on that pair: BM_ComputeData/threads:T.
 
 #include <benchmark/benchmark.h>
 
+#include <cstdlib>
 #include <map>
 #include <memory>
+#include <rvloss/npy.hpp>
 #include <rvloss/rvloss.hpp>
+#include <string>
 #include <vector>
 
 #include "bench_scene.hpp"
@@ -68,11 +73,11 @@ void BM_Votes(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * state.range(0));
 }
 
+/// compute() on `p` with `threads` threads; counters give the time per stage.
 template <class Policy>
-void BM_Compute(benchmark::State& state) {
-  const auto& p = pair_of(state.range(0));
+void run_compute(benchmark::State& state, const bench::Pair& p, int threads) {
   rvloss::Options opt;
-  opt.num_threads = static_cast<int>(state.range(1));
+  opt.num_threads = threads;
   rvloss::Timings sum;
   for (auto _ : state) {
     const auto r = rvloss::compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
@@ -93,6 +98,26 @@ void BM_Compute(benchmark::State& state) {
   state.counters["stage2_ms"] = 1e3 * sum.stage2 / it;
   state.counters["free_ms"] = 1e3 * sum.free / it;
   state.counters["backnn_ms"] = 1e3 * sum.backward_nn / it;
+}
+
+template <class Policy>
+void BM_Compute(benchmark::State& state) {
+  run_compute<Policy>(state, pair_of(state.range(0)), static_cast<int>(state.range(1)));
+}
+
+void BM_ComputeData(benchmark::State& state, const bench::Pair* p) {
+  run_compute<rvloss::DefaultPolicy>(state, *p, static_cast<int>(state.range(0)));
+}
+
+bench::Pair load_pair(const std::string& dir) {
+  namespace npy = rvloss::npy;
+  bench::Pair p;
+  p.P0 = npy::load_matrix<double>(dir + "/P0.npy", 3);
+  p.P1 = npy::load_matrix<double>(dir + "/P1.npy", 3);
+  p.F0 = npy::load_matrix<double>(dir + "/F0.npy", 3);
+  p.c0 = npy::load_labels(dir + "/c0.npy");
+  p.c1 = npy::load_labels(dir + "/c1.npy");
+  return p;
 }
 
 void BM_Refine(benchmark::State& state) {
@@ -140,4 +165,19 @@ BENCHMARK(BM_Dbscan)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  std::unique_ptr<bench::Pair> data;
+  if (const char* dir = std::getenv("RVLOSS_BENCH_DATA")) {
+    data = std::make_unique<bench::Pair>(load_pair(dir));
+    benchmark::RegisterBenchmark("BM_ComputeData", BM_ComputeData, data.get())
+        ->ArgName("threads")
+        ->Arg(1)
+        ->Arg(2)
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+  }
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+}

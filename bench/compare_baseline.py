@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Same-machine speed ratio of rvloss::compute() against the numpy + cKDTree implementation
-of SEMANTICS.md (bench/baseline_numpy.py), on the very same synthetic pairs.
+of SEMANTICS.md (bench/baseline_numpy.py), on the very same input pairs.
 
-For each size it writes the benchmark's input pair with `rvloss_dump scene`, times the numpy
-baseline (single-threaded, best of --repeat), runs the Google Benchmark case
-BM_Compute<rvloss::DefaultPolicy>/n:N/threads:T for T = 1, 2 and prints a table of seconds and
-ratios (baseline / rvloss).
+Pairs: the benchmark's synthetic scenes at each of --sizes points (written by
+`rvloss_dump scene N 1`, DBSCAN clusters, guidance = ground truth + 0.1 m noise) and, when
+--av2 is given and present, the real pair (ground removed, estimate0 as guidance, HDBSCAN
+clusters with the OpenSceneFlow preset). For each pair it times the numpy baseline
+(single-threaded, best of --repeat) and the Google Benchmark case BM_ComputeData/threads:T
+(median of --repeat) for T = 1, 2, and prints a markdown table with the ratios.
 
-usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--repeat 3]
+usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
 import argparse
 import json
@@ -15,6 +17,8 @@ import os
 import subprocess
 import sys
 import tempfile
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -27,42 +31,69 @@ def baseline_seconds(indir, repeat):
         return json.load(f)["seconds"]
 
 
-def rvloss_seconds(bench, n, threads, repeat):
-    flt = f"BM_Compute<rvloss::DefaultPolicy>/n:{n}/threads:{threads}/real_time$"
+def rvloss_seconds(bench, indir, threads, repeat):
+    flt = f"BM_ComputeData/threads:{threads}/real_time$"
+    env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
     res = subprocess.run([bench, f"--benchmark_filter={flt}", "--benchmark_format=json",
                           f"--benchmark_repetitions={repeat}",
                           "--benchmark_report_aggregates_only=true"],
-                         check=True, capture_output=True, text=True)
-    runs = json.loads(res.stdout)["benchmarks"]
-    best = [b for b in runs if b.get("aggregate_name") == "median"]
-    if not best:
+                         check=True, capture_output=True, text=True, env=env)
+    median = [b for b in json.loads(res.stdout)["benchmarks"]
+              if b.get("aggregate_name") == "median"]
+    if not median:
         sys.exit(f"no benchmark matched {flt}")
-    b = best[0]
-    scale = {"ms": 1e-3, "us": 1e-6, "ns": 1e-9, "s": 1.0}[b["time_unit"]]
-    return b["real_time"] * scale
+    scale = {"ms": 1e-3, "us": 1e-6, "ns": 1e-9, "s": 1.0}[median[0]["time_unit"]]
+    return median[0]["real_time"] * scale
+
+
+def av2_pair(build, data, indir):
+    keep0 = np.load(os.path.join(data, "ground0.npy")) == 0
+    keep1 = np.load(os.path.join(data, "ground1.npy")) == 0
+    arrays = {"P0": np.load(os.path.join(data, "pc0.npy"))[keep0],
+              "P1": np.load(os.path.join(data, "pc1.npy"))[keep1],
+              "F0": np.load(os.path.join(data, "estimate0.npy"))[keep0]}
+    for name, value in arrays.items():
+        np.save(os.path.join(indir, name + ".npy"), value.astype(np.float64))
+    for c in (0, 1):
+        subprocess.run([os.path.join(build, "tests", "hdbscan_dump"),
+                        os.path.join(indir, f"P{c}.npy"), os.path.join(indir, f"c{c}.npy"),
+                        "--preset", "opensceneflow"], check=True, capture_output=True)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--build", required=True, help="build folder with bench/ and tests/")
     ap.add_argument("--sizes", default="40000,80000")
+    ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    tool = os.path.join(args.build, "tests", "rvloss_dump")
     bench = os.path.join(args.build, "bench", "rvloss_bench")
-    rows = []
-    for n in (int(s) for s in args.sizes.split(",")):
+    pairs = []
+    for n in (int(s) for s in args.sizes.split(",") if s):
         indir = tempfile.mkdtemp(prefix=f"rvloss_cmp_{n}_")
-        subprocess.run([tool, "scene", str(n), "1", indir], check=True)
+        subprocess.run([os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(n), "1",
+                        indir], check=True)
+        pairs.append((f"synthetic {n}", indir))
+    if args.av2 and os.path.isfile(os.path.join(args.av2, "pc0.npy")):
+        indir = tempfile.mkdtemp(prefix="rvloss_cmp_av2_")
+        av2_pair(args.build, args.av2, indir)
+        pairs.append(("av2-demo (HDBSCAN)", indir))
+    elif args.av2:
+        print(f"SKIP av2-demo: {args.av2} not found")
+    rows = []
+    for name, indir in pairs:
+        L0 = len(np.load(os.path.join(indir, "P0.npy")))
+        L1 = len(np.load(os.path.join(indir, "P1.npy")))
         base = baseline_seconds(indir, args.repeat)
-        t1 = rvloss_seconds(bench, n, 1, args.repeat)
-        t2 = rvloss_seconds(bench, n, 2, args.repeat)
-        rows.append((n, base, t1, t2))
-    print("| points | numpy + cKDTree (s) | rvloss 1 thread (s) | ratio | "
-          "rvloss 2 threads (s) | ratio |")
-    print("|---:|---:|---:|---:|---:|---:|")
-    for n, base, t1, t2 in rows:
-        print(f"| {n} | {base:.3f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | {base / t2:.1f}x |")
+        t1 = rvloss_seconds(bench, indir, 1, args.repeat)
+        t2 = rvloss_seconds(bench, indir, 2, args.repeat)
+        rows.append((name, L0, L1, base, t1, t2))
+    print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
+          "rvloss, 2 threads (s) | ratio |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, L0, L1, base, t1, t2 in rows:
+        print(f"| {name} | {L0} | {L1} | {base:.3f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
+              f"{base / t2:.1f}x |")
 
 
 if __name__ == "__main__":

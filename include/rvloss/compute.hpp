@@ -63,9 +63,13 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
 
   // |P1 - P0| bounds every motion of both directions; the plans check it against each step.
   const double bound = detail::motion_bound(P0, P1);
-  const VotePlan plan0 = make_plan(P0, c0, opt, policy, bound);
-  VotePlan plan1;
-  if (opt.bidirectional) plan1 = make_plan(P1, c1, opt, policy, bound);
+  VotePlan plan0, plan1;
+  parallel_for(opt.bidirectional ? 2 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t side = b; side < e; ++side) {
+      if (side == 0) plan0 = make_plan(P0, c0, opt, policy, bound);
+      if (side == 1) plan1 = make_plan(P1, c1, opt, policy, bound);
+    }
+  });
 
   // The trees over P1, and for the backward direction over P0 + F0 and P0, built concurrently.
   auto t0 = std::chrono::steady_clock::now();

@@ -69,8 +69,8 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   t.vote1 += seconds_since(t0);
 
   // Stage 2 queries, flat over all clusters so that large clusters spread over threads.
-  // Cluster c owns votes [block[c], block[c + 1]); vote j * n + idx of its block is point idx
-  // shifted by candidate j.
+  // Cluster c owns votes [block[c], block[c + 1]); vote idx * k_c + j of its block is point idx
+  // shifted by candidate j, and is seeded with the answer for the point's previous candidate.
   t0 = std::chrono::steady_clock::now();
   std::vector<std::size_t> block(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
@@ -84,12 +84,13 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
         1;
     for (std::size_t f = b; f < e; ++f) {
       while (f >= block[c + 1]) ++c;
-      const std::size_t n = ci.cluster_size(c), local = f - block[c];
-      const std::size_t j = local / n, idx = local % n;
+      const std::size_t local = f - block[c];
+      const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
+      const std::size_t idx = local / kc, j = local % kc;
       const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
       const Vec3 p = traits::point(P, ci.order[pos]);
       const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
-      const std::uint32_t hint = f == b || idx == 0 ? nn1[pos] : answers[f - 1];
+      const std::uint32_t hint = j > 0 && f > b ? answers[f - 1] : nn1[pos];
       answers[f] = Q.nearest(Vec3(p + shift), hint);
       keys2[f] = motion_key(Q.point(answers[f]), p, plan.params[c].step);
     }
@@ -126,14 +127,14 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
         const Vec3 p = traits::point(P, i);
         if (reused[c]) {
           rigid.row(i) = T.transpose();
-          free.row(i) = (Q.point(answers[block[c] + same * n + idx]) - p).transpose();
+          free.row(i) = (Q.point(answers[block[c] + idx * kc + same]) - p).transpose();
           continue;
         }
         const Vec3 q = p + T;
         std::uint32_t best = nn1[pos];
         Scalar best_d = Q.squared_distance(q.data(), best);
         for (std::size_t j = 0; j < kc; ++j) {
-          const std::uint32_t a = answers[block[c] + j * n + idx];
+          const std::uint32_t a = answers[block[c] + idx * kc + j];
           const Scalar d = Q.squared_distance(q.data(), a);
           if (d < best_d) best_d = d, best = a;
         }

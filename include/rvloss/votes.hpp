@@ -43,8 +43,11 @@ constexpr Key shift_key(Key k, std::int32_t dx, std::int32_t dy) {
 constexpr double max_bin_index = static_cast<double>(std::numeric_limits<std::int32_t>::max() - 2);
 
 /// Bin index of a motion component `d` (metres) for bin size `step`: floor(d / step + 0.5).
+/// The caller keeps |d / step| inside the key range (see make_plan).
 inline std::int32_t quantize(double d, double step) {
-  return static_cast<std::int32_t>(std::floor(d / step + 0.5));
+  const double v = d / step + 0.5;
+  const auto i = static_cast<std::int64_t>(v);  // truncation; floor is one less below zero
+  return static_cast<std::int32_t>(static_cast<double>(i) > v ? i - 1 : i);
 }
 
 /// A bin and its number of votes.
@@ -53,8 +56,10 @@ struct Bin {
   std::uint32_t count;
 };
 
-/// Default container: votes appended to a vector, then sorted and run-length counted.
-/// `count` is a binary search over the sorted bins.
+/// Default container: votes appended to a vector, then counted, `count` is a binary search
+/// over the bins sorted by key. When the votes' (ix, iy) bounding box is small against the
+/// number of votes they are counted on a dense grid local to that box (O(votes + cells)),
+/// otherwise sorted and run-length counted.
 class SortedVotes {
  public:
   void clear() {
@@ -63,6 +68,29 @@ class SortedVotes {
   }
   void add(Key key) { keys_.push_back(key); }
   void finalize() {
+    if (keys_.empty()) return;
+    std::int64_t x0 = key_x(keys_[0]), x1 = x0, y0 = key_y(keys_[0]), y1 = y0;
+    for (const Key k : keys_) {
+      x0 = std::min<std::int64_t>(x0, key_x(k));
+      x1 = std::max<std::int64_t>(x1, key_x(k));
+      y0 = std::min<std::int64_t>(y0, key_y(k));
+      y1 = std::max<std::int64_t>(y1, key_y(k));
+    }
+    const auto w = static_cast<std::uint64_t>(x1 - x0 + 1),
+               h = static_cast<std::uint64_t>(y1 - y0 + 1);
+    if (keys_.size() >= 256 && w * h <= 2 * keys_.size()) {
+      grid_.assign(w * h, 0u);
+      for (const Key k : keys_)
+        ++grid_[static_cast<std::uint64_t>(key_x(k) - x0) * h +
+                static_cast<std::uint64_t>(key_y(k) - y0)];
+      for (std::uint64_t c = 0; c < grid_.size(); ++c)
+        if (grid_[c])
+          bins_.push_back(
+              {make_key(static_cast<std::int32_t>(x0 + static_cast<std::int64_t>(c / h)),
+                        static_cast<std::int32_t>(y0 + static_cast<std::int64_t>(c % h))),
+               grid_[c]});
+      return;
+    }
     std::sort(keys_.begin(), keys_.end());
     for (std::size_t i = 0; i < keys_.size();) {
       std::size_t j = i + 1;
@@ -82,6 +110,7 @@ class SortedVotes {
  private:
   std::vector<Key> keys_;
   std::vector<Bin> bins_;
+  std::vector<std::uint32_t> grid_;
 };
 
 /// Alternative container: a hash map from key to count (for benchmarking variants).
