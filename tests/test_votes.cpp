@@ -4,6 +4,7 @@
 #include <limits>
 #include <map>
 #include <rvloss/votes.hpp>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -37,23 +38,31 @@ TEST_CASE("votes: quantize rounds half up, bins centred on multiples of step") {
   CHECK(rvloss::quantize(1.234, 0.1) == 12);
 }
 
+// Rounds alternate compact votes (SortedVotes counts them on a local dense grid) and spread
+// votes (sorted and run-length counted), at several sizes.
 template <class Votes>
 void check_container() {
   scenes::Rng rng(7);
   Votes votes;
-  for (int round = 0; round < 3; ++round) {
+  for (int round = 0; round < 6; ++round) {
     votes.clear();
     std::map<rvloss::Key, std::uint32_t> expect;
-    for (int i = 0; i < 500; ++i) {
-      const rvloss::Key k = rvloss::make_key(rng.below(9) - 4, rng.below(9) - 4);
+    const int spread = round % 2 ? 3000 : 4, count = round < 2 ? 100 : 500 * round;
+    for (int i = 0; i < count; ++i) {
+      const rvloss::Key k =
+          rvloss::make_key(rng.below(2 * spread + 1) - spread, rng.below(9) - 4 - 2 * round);
       votes.add(k);
       ++expect[k];
     }
     votes.finalize();
     REQUIRE(votes.bins().size() == expect.size());
-    for (const auto& b : votes.bins()) CHECK(expect.at(b.key) == b.count);
+    for (const auto& b : votes.bins()) REQUIRE(expect.at(b.key) == b.count);
+    if (std::is_same<Votes, rvloss::SortedVotes>::value)
+      REQUIRE(
+          std::is_sorted(votes.bins().begin(), votes.bins().end(),
+                         [](const rvloss::Bin& a, const rvloss::Bin& b) { return a.key < b.key; }));
     for (int x = -6; x <= 6; ++x)
-      for (int y = -6; y <= 6; ++y) {
+      for (int y = -16; y <= 6; ++y) {
         const rvloss::Key k = rvloss::make_key(x, y);
         const auto it = expect.find(k);
         REQUIRE(votes.count(k) == (it == expect.end() ? 0u : it->second));
