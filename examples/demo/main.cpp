@@ -166,7 +166,7 @@ int main(int argc, char** argv) {
 
     const auto r = rvloss::compute(p.P0, p.P1, p.F0, c0, c1, args.opt);
     const rvloss::Timings& t = r.timings;
-    std::printf("[3/3] compute(): loss %.6f (%s, k %d, step %.3f m, %d threads) in %.1f ms\n",
+    std::printf("[3/3] compute(): loss %.6f (%s, k %d, step %.3f m, threads %d) in %.1f ms\n",
                 static_cast<double>(r.loss), args.opt.bidirectional ? "bidirectional" : "forward",
                 args.opt.k, args.opt.voting_step, rvloss::resolve_threads(args.opt.num_threads),
                 1e3 * t.total);
