@@ -23,9 +23,18 @@ if [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] &&
   ! python3 -c "import numpy, scipy, hdbscan, sklearn" 2>/dev/null; then
   echo "setup: installing numpy, scipy, hdbscan and scikit-learn"
   if ! python3 -m pip --version >/dev/null 2>&1; then
+    as_root apt-get update -qq
     as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-pip >/dev/null
   fi
   pkgs=(numpy scipy hdbscan scikit-learn)
-  python3 -m pip install --quiet "${pkgs[@]}" 2>/dev/null ||
-    python3 -m pip install --quiet --break-system-packages "${pkgs[@]}"
+  pip_install() {
+    python3 -m pip install --quiet "${pkgs[@]}" 2>/dev/null ||
+      python3 -m pip install --quiet --break-system-packages "${pkgs[@]}"
+  }
+  # Without a wheel for this Python, hdbscan builds from source and needs the headers.
+  pip_install || {
+    as_root apt-get update -qq
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-dev >/dev/null
+    pip_install
+  }
 fi
