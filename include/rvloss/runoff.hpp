@@ -78,6 +78,16 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
         block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
   std::vector<Key> keys2(block[nc]);
   std::vector<std::uint32_t> answers(block[nc]);
+  // Each point visits its cluster's candidates in key order, so consecutive shifts are close
+  // and each answer is a good seed for the next query.
+  std::vector<std::uint8_t> visit(cand.bins.size());
+  for (std::size_t c = 0; c < nc; ++c) {
+    const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
+    for (std::uint32_t j = 0; j < kc; ++j) visit[o + j] = static_cast<std::uint8_t>(j);
+    std::sort(visit.begin() + o, visit.begin() + o + kc, [&](std::uint8_t a, std::uint8_t b) {
+      return cand.bins[o + a].key < cand.bins[o + b].key;
+    });
+  }
   parallel_for(block[nc], nt, 2048, [&](std::size_t b, std::size_t e, int) {
     std::size_t c =
         static_cast<std::size_t>(std::upper_bound(block.begin(), block.end(), b) - block.begin()) -
@@ -86,13 +96,16 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       while (f >= block[c + 1]) ++c;
       const std::size_t local = f - block[c];
       const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
-      const std::size_t idx = local / kc, j = local % kc;
+      const std::size_t idx = local / kc, step = local % kc;
+      const std::size_t j = visit[cand.offsets[c] + step];
+      const std::size_t row = block[c] + idx * kc;
       const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
       const Vec3 p = traits::point(P, ci.order[pos]);
       const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
-      const std::uint32_t hint = j > 0 && f > b ? answers[f - 1] : nn1[pos];
-      answers[f] = Q.nearest(Vec3(p + shift), hint);
-      keys2[f] = motion_key(Q.point(answers[f]), p, plan.params[c].step);
+      const std::uint32_t hint =
+          step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[pos];
+      answers[row + j] = Q.nearest(Vec3(p + shift), hint);
+      keys2[row + j] = motion_key(Q.point(answers[row + j]), p, plan.params[c].step);
     }
   });
 
