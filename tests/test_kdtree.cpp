@@ -111,7 +111,7 @@ TEST_CASE("kdtree: knn, radius search and batched queries against brute force") 
   tree.nearest_batch(200, query, one.data(), 1);
   tree.nearest_batch(200, query, two.data(), 2);
   CHECK(one == two);
-  CHECK(one[17] == brute_nearest(Q, query(17)));
+  for (std::size_t i = 0; i < one.size(); ++i) REQUIRE(one[i] == brute_nearest(Q, query(i)));
 }
 
 TEST_CASE("kdtree: single point and derived clouds") {

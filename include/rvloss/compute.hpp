@@ -92,18 +92,16 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
 
   if (opt.bidirectional) {
     t0 = std::chrono::steady_clock::now();
+    std::vector<std::uint32_t> nn(static_cast<std::size_t>(L1));
+    warped->nearest_batch(
+        nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
+        nn.data(), nt);
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
-    parallel_for(static_cast<std::size_t>(L1), nt, 1024, [&](std::size_t b, std::size_t e, int) {
-      std::uint32_t prev = 0;
-      for (std::size_t j = b; j < e; ++j) {
-        const auto jj = static_cast<Eigen::Index>(j);
-        const Vec3 q = traits::point(P1, jj);
-        prev = j == b ? warped->nearest(q) : warped->nearest(q, prev);
-        r.nn[jj] = static_cast<int>(prev);
-        r.flow1.row(jj) = -traits::point(F0, prev).transpose();
-      }
-    });
+    for (Eigen::Index j = 0; j < L1; ++j) {
+      r.nn[j] = static_cast<int>(nn[static_cast<std::size_t>(j)]);
+      r.flow1.row(j) = -traits::point(F0, r.nn[j]).transpose();
+    }
     t.backward_nn += detail::seconds_since(t0);
 
     detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t);

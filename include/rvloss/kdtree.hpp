@@ -84,10 +84,13 @@ class KdTree {
   Index nearest(const Vec3& q, Index hint) const { return search(q, start_[hint]); }
 
   /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads.
+  /// Each query is seeded with the previous one's answer, so spatially ordered queries are
+  /// cheaper; the answers do not depend on it.
   template <class QueryFn>
   void nearest_batch(std::size_t n, QueryFn&& query, Index* out, int threads = 0) const {
     parallel_for(n, threads, 1024, [&](std::size_t b, std::size_t e, int) {
-      for (std::size_t i = b; i < e; ++i) out[i] = nearest(query(i));
+      for (std::size_t i = b; i < e; ++i)
+        out[i] = i == b ? nearest(query(i)) : nearest(query(i), out[i - 1]);
     });
   }
 

@@ -47,7 +47,8 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
 
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
 /// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`.
-/// Each NN query is seeded with a nearby answer (the previous point's, or stage 1's).
+/// Each NN query is seeded with a nearby answer: the previous point's in stage 1, the point's
+/// previous candidate's (or stage 1's) in stage 2, the closest stage-2 answer for the free form.
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
