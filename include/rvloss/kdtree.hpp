@@ -42,7 +42,7 @@ class KdTree {
   /// Indexes `n` points produced by `point(i)` (for derived clouds such as `P + F`).
   template <class PointFn>
   KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 10)
-      : n_(static_cast<std::size_t>(n)), stride_(n_), xyz_(3 * n_), adaptor_{&xyz_, &stride_} {
+      : n_(static_cast<std::size_t>(n)), stride_(n_), xyz_(3 * n_), adaptor_{xyz_.data(), n_} {
     // Padding leaves to even lengths takes up to twice as many positions as points.
     detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2, "cloud",
                     "too many points for a 32-bit index: ", n);
@@ -77,11 +77,15 @@ class KdTree {
   }
 
   /// Index of the nearest point to `q` (tree must not be empty).
-  Index nearest(const Vec3& q) const { return search(q, 0); }
+  Index nearest(const Vec3& q) const {
+    return search(q, 0, {std::numeric_limits<Scalar>::infinity(), 0}, true);
+  }
 
-  /// Same answer as `nearest(q)`; the search starts near point `hint` (any valid index,
-  /// ideally close to the answer).
-  Index nearest(const Vec3& q, Index hint) const { return search(q, start_[hint]); }
+  /// Same answer as `nearest(q)`; the search starts at the leaf of point `hint` (any valid
+  /// index, ideally close to the answer), with the hint as the best point so far.
+  Index nearest(const Vec3& q, Index hint) const {
+    return search(q, home_[hint], {squared_distance(q.data(), hint), inv_[hint]}, false);
+  }
 
   /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads.
   /// Each query is seeded with the previous one's answer, so spatially ordered queries are
@@ -116,10 +120,10 @@ class KdTree {
   /// nanoflann's view of the coordinates (all x, then all y, then all z): the input order while
   /// it builds, positions afterwards.
   struct Adaptor {
-    const std::vector<Scalar>* xyz;
-    const std::size_t* stride;
-    std::size_t kdtree_get_point_count() const { return xyz->size() / 3; }
-    Scalar kdtree_get_pt(Index i, std::size_t d) const { return (*xyz)[d * *stride + i]; }
+    const Scalar* xyz;
+    std::size_t stride;
+    std::size_t kdtree_get_point_count() const { return stride; }
+    Scalar kdtree_get_pt(Index i, std::size_t d) const { return xyz[d * stride + i]; }
     template <class BBox>
     bool kdtree_get_bbox(BBox&) const {
       return false;
@@ -152,8 +156,6 @@ class KdTree {
     Scalar dist;  ///< squared distance to the node's box
   };
   static constexpr std::size_t kStack = 64;
-  /// A hinted search starts this many levels above the hint's leaf.
-  static constexpr int kHintLevels = 4;
 
   /// Copies nanoflann's tree into `nodes_` and stores the points in leaf order: each leaf gets
   /// an even run of positions, sorted by index and padded with a NaN point that never matches.
@@ -193,15 +195,13 @@ class KdTree {
     std::vector<Index>& slots = tree_->vAcc;
     perm_.assign(positions, std::numeric_limits<Index>::max());
     inv_.resize(n_);
-    start_.resize(n_);
+    home_.resize(n_);
     std::uint32_t next = 0;
     for (std::size_t i = 0; i < nodes_.size(); ++i) {
       Node& leaf = nodes_[i];
       if (i == 1 || leaf.b < 3) continue;
       const std::uint32_t count = leaf.b - 3;
       std::sort(slots.begin() + leaf.a, slots.begin() + leaf.a + count);
-      auto start = static_cast<std::uint32_t>(i);
-      for (int up = 0; up < kHintLevels; ++up) start = parent_[start];
       Box& box = boxes[i];
       box = {{inf, inf, inf}, {-inf, -inf, -inf}};
       for (std::uint32_t k = 0; k < count; ++k) {
@@ -209,7 +209,7 @@ class KdTree {
         const std::uint32_t p = next + k;
         perm_[p] = original;
         inv_[original] = p;
-        start_[original] = start;
+        home_[original] = static_cast<std::uint32_t>(i);
         slots[leaf.a + k] = p;
         for (std::size_t a = 0; a < 3; ++a) {
           const Scalar v = xyz_[a * n_ + original];
@@ -224,6 +224,7 @@ class KdTree {
     }
     xyz_.swap(xyz);
     stride_ = positions;
+    adaptor_ = {xyz_.data(), stride_};
 
     for (std::size_t i = nodes_.size(); i-- > 0;) {
       const Node& nd = nodes_[i];
@@ -281,19 +282,21 @@ class KdTree {
   }
 
   /// Runs the search with a stack deep enough for the tree.
-  Index search(const Vec3& q, std::uint32_t start) const {
+  Index search(const Vec3& q, std::uint32_t start, Best best, bool descend) const {
     if (depth_ < kStack) {
       Pending stack[kStack];
-      return search(q, start, stack);
+      return search(q, start, best, descend, stack);
     }
     std::vector<Pending> stack(depth_ + 1);
-    return search(q, start, stack.data());
+    return search(q, start, best, descend, stack.data());
   }
 
-  /// From node `start`, climbs to a node whose outer box holds `q` and descends to the leaf of
-  /// `q`; then searches it and the siblings of its ancestors as the file comment describes
-  /// (nearer child first, skipping boxes beyond the best ball). Returns the original index.
-  Index search(const Vec3& query, std::uint32_t start, Pending* stack) const {
+  /// Starts at leaf `start`, or with `descend` at the leaf of `q` below node `start`; then
+  /// searches it and the siblings of its ancestors as the file comment describes (nearer child
+  /// first, skipping boxes beyond the best ball), from `best`. Any start leaf gives the same
+  /// answer. Returns the original index.
+  Index search(const Vec3& query, std::uint32_t start, Best best, bool descend,
+               Pending* stack) const {
     const Scalar q[3] = {query[0], query[1], query[2]};
     const Node* nodes = nodes_.data();
     const PairBox* pairs = pairs_.data();
@@ -301,7 +304,6 @@ class KdTree {
     const Scalar* y = x + stride_;
     const Scalar* z = y + stride_;
     const Index* perm = perm_.data();
-    Best best{std::numeric_limits<Scalar>::infinity(), 0};
     const auto scan = [&](const Node& leaf) {
       const std::uint32_t end = leaf.a + leaf.b - 3;
       Scalar bd = std::numeric_limits<Scalar>::infinity();
@@ -323,8 +325,7 @@ class KdTree {
     };
 
     std::uint32_t i = start;
-    while (i != 0 && !encloses(q, i, Scalar(0))) i = parent_[i];
-    while (nodes[i].b < 3)
+    while (descend && nodes[i].b < 3)
       i = nodes[i].a + static_cast<std::uint32_t>(q[nodes[i].b] >= nodes[i].cut);
     std::size_t top = 0;
     stack[top++] = {i, Scalar(0)};
@@ -384,11 +385,11 @@ class KdTree {
   };
 
   std::size_t n_;
-  std::size_t stride_;                ///< number of positions (padding included)
-  std::vector<Scalar> xyz_;           ///< x, then y, then z of the positions
-  std::vector<Index> perm_;           ///< position -> original index (padding: the maximum)
-  std::vector<Index> inv_;            ///< original index -> position
-  std::vector<std::uint32_t> start_;  ///< original index -> start node of a search it hints
+  std::size_t stride_;               ///< number of positions (padding included)
+  std::vector<Scalar> xyz_;          ///< x, then y, then z of the positions
+  std::vector<Index> perm_;          ///< position -> original index (padding: the maximum)
+  std::vector<Index> inv_;           ///< original index -> position
+  std::vector<std::uint32_t> home_;  ///< original index -> its leaf
   std::vector<Node> nodes_;
   std::vector<PairBox> pairs_;         ///< node boxes, two by two
   std::vector<Box> outer_;             ///< per node: every point outside it is on or beyond a face
