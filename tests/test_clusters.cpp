@@ -1,6 +1,7 @@
 #include <doctest/doctest.h>
 
 #include <limits>
+#include <map>
 #include <rvloss/clusters.hpp>
 #include <vector>
 
@@ -24,4 +25,36 @@ TEST_CASE("clusters: empty, one cluster, all noise") {
   const auto noise = rvloss::make_clusters(Eigen::VectorXi::Constant(4, -3));
   CHECK(noise.size() == 4);
   CHECK(noise.order == std::vector<std::uint32_t>{0, 1, 2, 3});
+}
+
+TEST_CASE("clusters: counting (narrow label range) and sorting (wide range) agree with a map") {
+  std::uint64_t state = 99;
+  const auto next = [&] {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<int>(state >> 33);
+  };
+  for (const int spread : {1, 10, 5000, 2000000000}) {
+    Eigen::VectorXi c(3000);
+    for (Eigen::Index i = 0; i < c.size(); ++i)
+      c[i] = next() % 5 == 0 ? -1 - next() % 3 : 7 + next() % spread;
+    std::map<int, std::vector<std::uint32_t>> groups;
+    std::vector<std::uint32_t> singles;
+    for (Eigen::Index i = 0; i < c.size(); ++i)
+      (c[i] >= 0 ? groups[c[i]] : singles).push_back(static_cast<std::uint32_t>(i));
+    const auto ci = rvloss::make_clusters(c);
+    REQUIRE(ci.size() == groups.size() + singles.size());
+    std::size_t k = 0;
+    for (const auto& [label, members] : groups) {
+      CHECK(ci.labels[k] == label);
+      CHECK(std::vector<std::uint32_t>(ci.order.begin() + ci.offsets[k],
+                                       ci.order.begin() + ci.offsets[k + 1]) == members);
+      ++k;
+    }
+    for (const std::uint32_t i : singles) {
+      CHECK(ci.labels[k] == c[i]);
+      CHECK(ci.cluster_size(k) == 1);
+      CHECK(ci.order[ci.offsets[k]] == i);
+      ++k;
+    }
+  }
 }
