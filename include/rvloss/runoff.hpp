@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "rvloss/grf.hpp"
@@ -77,8 +78,9 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   for (std::size_t c = 0; c < nc; ++c)
     block[c + 1] =
         block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
-  std::vector<Key> keys2(block[nc]);
-  std::vector<std::uint32_t> answers(block[nc]);
+  // Every entry is written below, so the buffers are left uninitialised.
+  const std::unique_ptr<Key[]> keys2(new Key[block[nc]]);
+  const std::unique_ptr<std::uint32_t[]> answers(new std::uint32_t[block[nc]]);
   // Each point visits its cluster's candidates in key order, so consecutive shifts are close
   // and each answer is a good seed for the next query.
   std::vector<std::uint8_t> visit(cand.bins.size());
