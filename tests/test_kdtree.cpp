@@ -111,6 +111,11 @@ TEST_CASE("kdtree: knn, radius search and batched queries against brute force") 
   tree.nearest_batch(200, query, one.data(), 1);
   tree.nearest_batch(200, query, two.data(), 2);
   CHECK(one == two);
+  // Any visiting order gives the same answers.
+  std::vector<std::uint32_t> order(200), three(200);
+  for (std::uint32_t i = 0; i < 200; ++i) order[i] = (i * 37u) % 200u;
+  tree.nearest_batch(200, query, three.data(), 2, order.data());
+  CHECK(one == three);
   for (std::size_t i = 0; i < one.size(); ++i) REQUIRE(one[i] == brute_nearest(Q, query(i)));
 }
 

@@ -2,6 +2,8 @@
 
 #include <rvloss/grf.hpp>
 #include <rvloss/refine.hpp>
+#include <rvloss/spatial_order.hpp>
+#include <vector>
 
 #include "oracle.hpp"
 #include "scenes.hpp"
@@ -73,4 +75,36 @@ TEST_CASE("refine: hash-map votes and sorted votes agree") {
   const auto b = rvloss::refine(s.P0, s.P1, s.F0, s.c0, rvloss::Options{}, Hashed{});
   CHECK(a.rigid == b.rigid);
   CHECK(a.free == b.free);
+}
+
+TEST_CASE("refine: the runoff vote gives the same result whatever order it visits the points in") {
+  const auto s = scenes::random_scene(31, 6, 60, 120, 0.05);
+  const rvloss::VotePlan plan = rvloss::make_plan(s.P0, s.c0, {}, rvloss::DefaultPolicy{},
+                                                  rvloss::detail::motion_bound(s.P0, s.P1));
+  const rvloss::KdTree<double> tree(s.P1);
+  const rvloss::KdTree<double> own(s.P0);
+  std::vector<std::uint32_t> reversed(static_cast<std::size_t>(s.P0.rows()));
+  for (std::size_t i = 0; i < reversed.size(); ++i)
+    reversed[i] = static_cast<std::uint32_t>(reversed.size() - 1 - i);
+  const std::vector<std::vector<std::uint32_t>> orders{
+      {}, own.leaf_order(), rvloss::spatial_order(s.P0), reversed};
+  rvloss::Points<double> rigid0, free0;
+  for (std::size_t k = 0; k < orders.size(); ++k) {
+    for (const int threads : {1, 2}) {
+      rvloss::Points<double> rigid, free;
+      rvloss::Timings t;
+      rvloss::detail::runoff(s.P0, tree, s.F0, plan, rvloss::DefaultPolicy{}, threads, rigid, free,
+                             t, orders[k]);
+      if (k == 0 && threads == 1) {
+        rigid0 = rigid;
+        free0 = free;
+        continue;
+      }
+      REQUIRE(rigid == rigid0);
+      REQUIRE(free == free0);
+    }
+  }
+  const auto expect = oracle::runoff(s.P0, s.P1, s.F0, s.c0, 0.01, 10);
+  CHECK(rigid0.isApprox(expect.rigid, 1e-12));
+  CHECK((free0 - expect.free).cwiseAbs().maxCoeff() < 1e-12);
 }

@@ -17,6 +17,7 @@
 #include "rvloss/points.hpp"
 #include "rvloss/policy.hpp"
 #include "rvloss/runoff.hpp"
+#include "rvloss/spatial_order.hpp"
 
 namespace rvloss {
 
@@ -86,16 +87,21 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   });
   t.trees += detail::seconds_since(t0);
 
-  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t);
+  // Queries go in the trees' leaf orders of their source clouds, so that consecutive queries
+  // are close and each answer seeds the next search well.
+  const std::vector<std::uint32_t> order0 =
+      opt.bidirectional ? tree0->leaf_order() : spatial_order(P0);
+  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, order0);
   Eigen::MatrixX3d grad;
   double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
 
   if (opt.bidirectional) {
     t0 = std::chrono::steady_clock::now();
     std::vector<std::uint32_t> nn(static_cast<std::size_t>(L1));
+    const std::vector<std::uint32_t> order1 = tree1->leaf_order();
     warped->nearest_batch(
         nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
-        nn.data(), nt);
+        nn.data(), nt, order1.data());
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
     for (Eigen::Index j = 0; j < L1; ++j) {
@@ -104,7 +110,7 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
     }
     t.backward_nn += detail::seconds_since(t0);
 
-    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t);
+    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, order1);
     t0 = std::chrono::steady_clock::now();
     Eigen::MatrixX3d grad1;
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);

@@ -104,19 +104,23 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
 }
 
 /// Stage-1 guided NN motions of every point, by position in `plan.clusters.order`:
-/// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion.
+/// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion. Positions are visited in the order
+/// `visit` (a permutation of positions; null = ascending), each query seeded with the previous
+/// answer.
 template <class Scalar, class CloudP, class CloudG>
 void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
-                    int threads, std::vector<std::uint32_t>& nn, std::vector<Key>& keys) {
+                    int threads, std::vector<std::uint32_t>& nn, std::vector<Key>& keys,
+                    const std::uint32_t* visit = nullptr) {
   const auto& order = plan.clusters.order;
   nn.resize(order.size());
   keys.resize(order.size());
   parallel_for(order.size(), threads, 512, [&](std::size_t b, std::size_t e, int) {
-    for (std::size_t pos = b; pos < e; ++pos) {
+    for (std::size_t slot = b; slot < e; ++slot) {
+      const std::size_t pos = visit ? visit[slot] : slot;
       const Eigen::Index i = order[pos];
       const Eigen::Matrix<Scalar, 3, 1> p = traits::point(P, i);
       const Eigen::Matrix<Scalar, 3, 1> q = p + traits::point(G, i);
-      nn[pos] = pos == b ? Q.nearest(q) : Q.nearest(q, nn[pos - 1]);
+      nn[pos] = slot == b ? Q.nearest(q) : Q.nearest(q, nn[visit ? visit[slot - 1] : slot - 1]);
       keys[pos] = detail::motion_key(Q.point(nn[pos]), p, plan.params[plan.cluster_of[pos]].step);
     }
   });

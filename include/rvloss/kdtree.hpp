@@ -87,15 +87,29 @@ class KdTree {
     return search(q, home_[hint], {squared_distance(q.data(), hint), inv_[hint]}, false);
   }
 
-  /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads.
-  /// Each query is seeded with the previous one's answer, so spatially ordered queries are
-  /// cheaper; the answers do not depend on it.
+  /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads, visiting
+  /// i in the order `order` (a permutation of [0, n); null = ascending). Each query is seeded
+  /// with the previous one's answer, so spatially ordered queries are cheaper; the answers do not
+  /// depend on it.
   template <class QueryFn>
-  void nearest_batch(std::size_t n, QueryFn&& query, Index* out, int threads = 0) const {
+  void nearest_batch(std::size_t n, QueryFn&& query, Index* out, int threads = 0,
+                     const Index* order = nullptr) const {
     parallel_for(n, threads, 1024, [&](std::size_t b, std::size_t e, int) {
-      for (std::size_t i = b; i < e; ++i)
-        out[i] = i == b ? nearest(query(i)) : nearest(query(i), out[i - 1]);
+      for (std::size_t k = b; k < e; ++k) {
+        const std::size_t i = order ? order[k] : k;
+        out[i] = k == b ? nearest(query(i)) : nearest(query(i), out[order ? order[k - 1] : k - 1]);
+      }
     });
+  }
+
+  /// The indexed points in the tree's leaf order, a spatially coherent permutation of
+  /// [0, size()).
+  std::vector<Index> leaf_order() const {
+    std::vector<Index> order;
+    order.reserve(n_);
+    for (const Index i : perm_)
+      if (i != std::numeric_limits<Index>::max()) order.push_back(i);
+    return order;
   }
 
   /// The `k` nearest points to `q`, closest first: writes min(k, size()) indices and squared

@@ -46,14 +46,38 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
           " has ", traits::size(P), " rows");
 }
 
+/// Positions of `plan` cluster by cluster, each cluster's in the order of `spatial` (the rows of
+/// P in a spatially coherent order, e.g. KdTree::leaf_order(); empty = index order).
+inline std::vector<std::uint32_t> visit_order(const VotePlan& plan,
+                                              const std::vector<std::uint32_t>& spatial) {
+  const ClusterIndex& ci = plan.clusters;
+  std::vector<std::uint32_t> visit(ci.order.size());
+  if (spatial.empty()) {
+    for (std::uint32_t pos = 0; pos < visit.size(); ++pos) visit[pos] = pos;
+    return visit;
+  }
+  require(spatial.size() == visit.size(), "spatial", "has ", spatial.size(),
+          " entries for a cloud of ", visit.size(), " points");
+  std::vector<std::uint32_t> pos_of(ci.order.size());
+  for (std::uint32_t pos = 0; pos < pos_of.size(); ++pos) pos_of[ci.order[pos]] = pos;
+  std::vector<std::uint32_t> cursor(ci.offsets.begin(), ci.offsets.end() - 1);
+  for (const std::uint32_t i : spatial) {
+    const std::uint32_t pos = pos_of[i];
+    visit[cursor[plan.cluster_of[pos]]++] = pos;
+  }
+  return visit;
+}
+
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
-/// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`.
+/// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`. Points are
+/// visited cluster by cluster in the order of `spatial` (see visit_order()); the results do not
+/// depend on it.
 /// Each NN query is seeded with a nearby answer: the previous point's in stage 1, the point's
 /// previous candidate's (or stage 1's) in stage 2, the closest stage-2 answer for the free form.
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
-            Timings& t) {
+            Timings& t, const std::vector<std::uint32_t>& spatial = {}) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
   using Votes = typename Policy::votes_type;
   const ClusterIndex& ci = plan.clusters;
@@ -61,9 +85,10 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   const int nt = resolve_threads(threads);
 
   auto t0 = std::chrono::steady_clock::now();
+  const std::vector<std::uint32_t> order = visit_order(plan, spatial);
   std::vector<std::uint32_t> nn1;
   std::vector<Key> keys1;
-  guided_motions(P, Q, G, plan, nt, nn1, keys1);
+  guided_motions(P, Q, G, plan, nt, nn1, keys1, order.data());
   t.stage1 += seconds_since(t0);
 
   t0 = std::chrono::steady_clock::now();
@@ -101,13 +126,20 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
       const std::size_t idx = local / kc, step = local % kc;
       const std::size_t j = visit[cand.offsets[c] + step];
-      const std::size_t row = block[c] + idx * kc;
-      const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
+      const std::uint32_t pos = order[ci.offsets[c] + idx];
+      const std::size_t row = block[c] + (pos - ci.offsets[c]) * kc;
       const Vec3 p = traits::point(P, ci.order[pos]);
-      const Vec3 shift = cand.flow(plan, c, j).template cast<Scalar>();
-      const std::uint32_t hint =
+      const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
+      // Seeds: this point's previous candidate's answer (or its stage-1 answer) and the previous
+      // point's answer for this candidate, whichever is closer.
+      std::uint32_t hint =
           step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[pos];
-      answers[row + j] = Q.nearest(Vec3(p + shift), hint);
+      if (idx > 0 && f >= b + kc) {
+        const std::uint32_t before = order[ci.offsets[c] + idx - 1];
+        const std::uint32_t other = answers[block[c] + (before - ci.offsets[c]) * kc + j];
+        if (Q.squared_distance(q.data(), other) < Q.squared_distance(q.data(), hint)) hint = other;
+      }
+      answers[row + j] = Q.nearest(q, hint);
       keys2[row + j] = motion_key(Q.point(answers[row + j]), p, plan.params[c].step);
     }
   });
@@ -162,7 +194,8 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
 
   t0 = std::chrono::steady_clock::now();
   parallel_for(ci.order.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
-    for (std::size_t pos = b; pos < e; ++pos) {
+    for (std::size_t slot = b; slot < e; ++slot) {
+      const std::uint32_t pos = order[slot];
       const std::uint32_t c = plan.cluster_of[pos];
       if (reused[c]) continue;
       const double step = plan.params[c].step;
