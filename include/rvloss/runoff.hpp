@@ -134,10 +134,15 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       // point's answer for this candidate, whichever is closer.
       std::uint32_t hint =
           step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[pos];
+      Scalar hint_d = Q.squared_distance(q.data(), hint);
+      const auto consider = [&](std::uint32_t other) {
+        const Scalar d = Q.squared_distance(q.data(), other);
+        if (d < hint_d) hint = other, hint_d = d;
+      };
+      if (step > 0) consider(nn1[pos]);
       if (idx > 0 && f >= b + kc) {
         const std::uint32_t before = order[ci.offsets[c] + idx - 1];
-        const std::uint32_t other = answers[block[c] + (before - ci.offsets[c]) * kc + j];
-        if (Q.squared_distance(q.data(), other) < Q.squared_distance(q.data(), hint)) hint = other;
+        consider(answers[block[c] + (before - ci.offsets[c]) * kc + j]);
       }
       answers[row + j] = Q.nearest(q, hint);
       keys2[row + j] = motion_key(Q.point(answers[row + j]), p, plan.params[c].step);
