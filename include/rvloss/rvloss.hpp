@@ -10,6 +10,7 @@
 #include "rvloss/hdbscan.hpp"
 #include "rvloss/kdtree.hpp"
 #include "rvloss/loss.hpp"
+#include "rvloss/metrics.hpp"
 #include "rvloss/nms.hpp"
 #include "rvloss/options.hpp"
 #include "rvloss/points.hpp"
