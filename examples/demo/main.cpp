@@ -10,11 +10,14 @@
 // Clusters: --cluster hdbscan (default: OpenSceneFlow's HDBSCAN, min_cluster_size 20,
 //           cluster_selection_epsilon 0.7 m) or --cluster dbscan (--eps E 0.5 m, --min-points M 5)
 // Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --seed N (1)  --forward-only
+//          --png FILE: bird's-eye view of the guidance, refined rigid, refined free-form and
+//          ground-truth flows side by side (rvloss/bev.hpp); --png-resolution R (0.1 m/pixel)
 
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <rvloss/bev.hpp>
 #include <rvloss/npy.hpp>
 #include <rvloss/rvloss.hpp>
 #include <rvloss/synthetic_scene.hpp>
@@ -36,13 +39,15 @@ struct Args {
   double eps = 0.5;
   int min_points = 5;
   std::uint64_t seed = 1;
+  std::string png;
+  rvloss::bev::Options bev;
 };
 
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "rvloss_demo: %s\nusage: rvloss_demo [--data DIR] [--cluster hdbscan|dbscan] "
                "[--eps E] [--min-points M] [--k K] [--step S] [--threads T] [--seed N] "
-               "[--forward-only]\n",
+               "[--forward-only] [--png FILE] [--png-resolution R]\n",
                why.c_str());
   std::exit(2);
 }
@@ -70,6 +75,10 @@ Args parse(int argc, char** argv) {
       a.eps = std::atof(argv[++i]);
     else if (f == "--min-points")
       a.min_points = std::atoi(argv[++i]);
+    else if (f == "--png")
+      a.png = argv[++i];
+    else if (f == "--png-resolution")
+      a.bev.resolution = std::atof(argv[++i]);
     else if (f == "--seed")
       a.seed = std::strtoull(argv[++i], nullptr, 10);
     else
@@ -179,6 +188,14 @@ int main(int argc, char** argv) {
     print_epe("guidance F0", p.F0, p.gt0);
     print_epe("rigid T0''", r.rigid0, p.gt0);
     print_epe("free-form F0''", r.free0, p.gt0);
+    if (!args.png.empty()) {
+      rvloss::bev::write_figure(args.png, p.P0, {p.F0, r.rigid0, r.free0, p.gt0},
+                                {args.data.empty() ? "guidance" : "predicted", "refined rigid",
+                                 "refined free-form", "ground truth"},
+                                args.bev);
+      std::printf("wrote %s (bird's-eye view of P0: guidance, rigid, free-form, ground truth)\n",
+                  args.png.c_str());
+    }
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "rvloss_demo: %s\n", e.what());
