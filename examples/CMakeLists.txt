@@ -13,3 +13,30 @@ target_link_libraries(rvloss_demo PRIVATE rvloss::rvloss)
 if(COMMAND rvloss_warnings)
   rvloss_warnings(rvloss_demo)
 endif()
+
+add_executable(rvloss_train train/main.cpp)
+target_link_libraries(rvloss_train PRIVATE rvloss::rvloss)
+if(COMMAND rvloss_warnings)
+  rvloss_warnings(rvloss_train)
+endif()
+if(RVLOSS_BUILD_TESTS)
+  # 20 Adam steps from zero flow on the default synthetic scene: the loss must fall by half
+  # and the dynamic EPE by 60% (observed: 64% and 80%, see docs/training.md).
+  add_test(NAME train_loss_decreases
+           COMMAND rvloss_train --iterations 20 --threads 2 --check-decrease 0.5 --check-epe 0.6)
+endif()
+
+add_executable(rvloss_refine refine/main.cpp)
+set_target_properties(rvloss_refine PROPERTIES OUTPUT_NAME rvloss-refine)
+target_link_libraries(rvloss_refine PRIVATE rvloss::rvloss)
+if(COMMAND rvloss_warnings)
+  rvloss_warnings(rvloss_refine)
+endif()
+if(RVLOSS_BUILD_TESTS)
+  find_package(Python3 COMPONENTS Interpreter)
+  if(Python3_FOUND)
+    add_test(NAME refine_cli
+             COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/../tests/tools/refine_cli_test.py
+                     --tool $<TARGET_FILE:rvloss_refine> --work ${CMAKE_CURRENT_BINARY_DIR}/refine_cli)
+  endif()
+endif()

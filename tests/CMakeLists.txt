@@ -5,6 +5,7 @@ set(RVLOSS_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH
 
 add_executable(rvloss_tests
   test_main.cpp
+  test_bev.cpp
   test_clusters.cpp
   test_compute.cpp
   test_dbscan.cpp
@@ -12,11 +13,14 @@ add_executable(rvloss_tests
   test_hdbscan.cpp
   test_kdtree.cpp
   test_loss.cpp
+  test_metrics.cpp
   test_nms.cpp
   test_npy.cpp
   test_parallel.cpp
+  test_png.cpp
   test_points.cpp
   test_refine.cpp
+  test_spatial_order.cpp
   test_synthetic_scene.cpp
   test_votes.cpp)
 target_link_libraries(rvloss_tests PRIVATE rvloss::rvloss doctest::doctest)
@@ -46,6 +50,31 @@ if(Python3_FOUND)
                    --driver $<TARGET_FILE:hdbscan_dump> --no-timing)
 endif()
 
+# rvloss::metrics against the official AV2 evaluator (bucketed-scene-flow-eval); SKIP (77)
+# when the package cannot be imported.
+foreach(tool metrics_dump scene_dump)  # scene_dump: synthetic inputs of scripts/results.py
+  add_executable(${tool} tools/${tool}.cpp)
+  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  rvloss_warnings(${tool})
+endforeach()
+if(Python3_FOUND)
+  add_test(NAME parity_metrics_official
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/metrics_parity.py
+                   --driver $<TARGET_FILE:metrics_dump> --shared ${RVLOSS_SHARED_DIR}
+                   --work ${CMAKE_CURRENT_BINARY_DIR}/parity_metrics)
+  set_tests_properties(parity_metrics_official PROPERTIES SKIP_RETURN_CODE 77)
+endif()
+
+# rvloss::png against Python's zlib (inflate, CRC-32, Adler-32).
+add_executable(png_write tools/png_write.cpp)
+target_link_libraries(png_write PRIVATE rvloss::rvloss)
+rvloss_warnings(png_write)
+if(Python3_FOUND)
+  add_test(NAME png_zlib_check
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/png_zlib_check.py
+                   --tool $<TARGET_FILE:png_write>)
+endif()
+
 # Downstream use: find_package() on an install, and add_subdirectory() of the source tree.
 set(consumer_dir ${CMAKE_CURRENT_BINARY_DIR}/consumer)
 add_test(NAME consumer_install
@@ -62,3 +91,6 @@ add_test(NAME consumer_add_subdirectory
                  ${consumer_dir}/subdirectory --build-generator ${CMAKE_GENERATOR}
                  --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
                  --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+
+# The CUDA backend: on Thrust's OMP system (no GPU needed) and, with RVLOSS_CUDA, built by nvcc.
+add_subdirectory(cuda)

@@ -1,0 +1,333 @@
+#!/usr/bin/env python3
+"""Regenerates docs/results.md: the paper's "RVLoss as offline flow refinement" and "Ablation of
+k" tables reproduced with rvloss-refine on the av2-demo pair and on synthetic scenes, plus the
+pictures of one scene. Every number written is computed here from the tool's outputs; the
+metrics are also recomputed by an independent numpy implementation of the official AV2
+definitions (below) from the tool's .npy outputs and must match the tool's JSON.
+
+  python3 scripts/results.py --build build/release --shared ../shared [--out docs/results.md]
+
+Needs the build's examples/rvloss-refine and tests/scene_dump, numpy, and the av2-demo folder.
+"""
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CLASSES = ["CAR", "OTHER_VEHICLES", "PEDESTRIAN", "WHEELED_VRU", "BACKGROUND"]
+KS = [3, 5, 10, 20]
+SEEDS = [1, 2, 3]
+BUCKET_OF = {18: "CAR", -1: "BACKGROUND"}
+BUCKET_OF.update({c: "OTHER_VEHICLES" for c in (1, 5, 6, 10, 17, 19, 24, 25, 26)})
+BUCKET_OF.update({c: "PEDESTRIAN" for c in (15, 16, 22, 27)})
+BUCKET_OF.update({c: "WHEELED_VRU" for c in (2, 3, 13, 14, 28, 29)})
+
+
+def numpy_metrics(pc, pred, gt, classes, valid):
+    """Official AV2 definitions, written independently of the C++ (one frame): L-inf radius
+    < 35 m, 51 speed buckets linspace(0, 2, 51) + inf, buckets normalized by mean speed,
+    three-way with threshold 0.05 over the four object buckets."""
+    pc, pred, gt = (np.asarray(a, np.float32)[valid] for a in (pc, pred, gt))
+    classes = np.asarray(classes)[valid]
+    epe = np.linalg.norm(gt - pred, axis=1).astype(np.float64)
+    speed = np.linalg.norm(gt, axis=1).astype(np.float64)
+    near = np.max(np.abs(pc[:, :2]), axis=1) < 35.0
+    names = np.array([BUCKET_OF.get(int(c), "NONE") for c in classes])
+    edges = np.concatenate([np.linspace(0, 2.0, 51), [np.inf]])
+    idx = np.searchsorted(edges, speed, side="right") - 1
+    out = {"bucketed": {}}
+    dyn = []
+    for name in CLASSES:
+        m = near & (names == name)
+        static = epe[m & (idx == 0)].mean() if np.any(m & (idx == 0)) else math.nan
+        vals = [epe[m & (idx == j)].mean() / speed[m & (idx == j)].mean()
+                for j in range(1, 51) if np.any(m & (idx == j))]
+        d = float(np.mean(vals)) if vals else math.nan
+        out["bucketed"][name] = {"static": static, "dynamic": d}
+        dyn.append(d)
+    dyn = [d for d in dyn if not math.isnan(d)]
+    out["bucketed"]["mean_dynamic"] = float(np.mean(dyn)) if dyn else math.nan
+    fg = near & np.isin(names, CLASSES[:4])
+    bg = near & (names == "BACKGROUND")
+    moving = speed >= 0.05
+    mean = lambda m: float(epe[m].mean()) if np.any(m) else math.nan  # noqa: E731
+    fd, fs, bs = mean(fg & moving), mean(fg & ~moving), mean(bg & ~moving)
+    out["three_way"] = {"foreground_dynamic": fd, "foreground_static": fs,
+                        "background_static": bs, "mean": (fd + fs + bs) / 3}
+    return out
+
+
+def close(a, b, tol=1e-5):
+    for k, v in a.items():
+        w = b[k]
+        if isinstance(v, dict):
+            if not close(v, w, tol):
+                return False
+            continue
+        v = math.nan if v is None else v
+        w = math.nan if w is None else w
+        if math.isnan(v) or math.isnan(w):
+            if not (math.isnan(v) and math.isnan(w)):
+                return False
+        elif abs(v - w) > tol:
+            return False
+    return True
+
+
+class Runner:
+    def __init__(self, build, work):
+        self.tool = build / "examples" / "rvloss-refine"
+        self.scene = build / "tests" / "scene_dump"
+        for t in (self.tool, self.scene):
+            if not t.exists():
+                sys.exit(f"results.py: {t} not found (build the examples and tests first)")
+        self.work = work
+        self.checked = 0
+
+    def refine(self, frame, tag, flow_name, extra=(), png=None):
+        out = self.work / tag
+        cmd = [str(self.tool), "--dir", str(frame), "--flow-name", flow_name, "--out", str(out),
+               "--json", str(out / "metrics.json"), "--quiet", *extra]
+        if png:
+            cmd += ["--png", str(png), "--png-resolution", "0.2"]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        js = json.loads((out / "metrics.json").read_text())
+        # Independent check of every number the tool reports.
+        pc, gt = np.load(frame / "pc0.npy"), np.load(frame / "flow0.npy")
+        cls = np.load(frame / "class0.npy")
+        g = frame / "ground0.npy"
+        valid = ~np.load(g).astype(bool) if g.exists() else np.ones(len(pc), bool)
+        flows = {"input": np.load(frame / f"{flow_name}.npy"), "rigid": np.load(out / "rigid.npy"),
+                 "free": np.load(out / "free.npy")}
+        for k, f in flows.items():
+            ref = numpy_metrics(pc, f, gt, cls, valid)
+            if not close(ref, js[k]):
+                sys.exit(f"results.py: numpy recomputation disagrees with rvloss-refine on {tag}/{k}:"
+                         f"\n{ref}\n{js[k]}")
+            self.checked += 1
+        return js
+
+
+def make_guidance(frame, seed):
+    """zero.npy (untrained-like) and half.npy (half-trained-like: 0.7 x ground truth, a
+    per-cluster-like bias of 0.05 m along x on every moving point, plus 0.05 m Gaussian noise)."""
+    gt = np.load(frame / "flow0.npy")
+    rng = np.random.default_rng(seed)
+    np.save(frame / "zero.npy", np.zeros_like(gt))
+    moving = np.linalg.norm(gt, axis=1) >= 0.05
+    half = 0.7 * gt + rng.normal(scale=0.05, size=gt.shape)
+    half[moving, 0] += 0.05
+    np.save(frame / "half.npy", half.astype(np.float32))
+
+
+def f3(v):
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"
+
+
+def cm(v):
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.2f}"
+
+
+def row(label, js):
+    b, t = js["bucketed"], js["three_way"]
+    return (f"| {label} | {f3(b['mean_dynamic'])} | "
+            + " | ".join(f3(b[c]["dynamic"]) for c in CLASSES[:4])
+            + f" | {cm(t['mean'])} | {cm(t['foreground_dynamic'])} | "
+              f"{cm(t['foreground_static'])} | {cm(t['background_static'])} |")
+
+
+HEADER = ("| {} | Mean | CAR | O.V. | PED | VRU | 3-way mean (cm) | FD (cm) | FS (cm) | BS (cm) |\n"
+          "|---|---|---|---|---|---|---|---|---|---|")
+
+
+def nanget(js, *keys):
+    v = js
+    for k in keys:
+        v = v[k]
+    return math.nan if v is None else v
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--build", default=str(ROOT / "build" / "release"))
+    ap.add_argument("--shared", default=str(ROOT.parent / "shared"))
+    ap.add_argument("--out", default=str(ROOT / "docs" / "results.md"))
+    a = ap.parse_args()
+    build, demo = Path(a.build).resolve(), Path(a.shared).resolve() / "data" / "av2-demo"
+    if not (demo / "pc0.npy").exists():
+        sys.exit(f"results.py: {demo} not found")
+    work = build / "results"
+    work.mkdir(parents=True, exist_ok=True)
+    run = Runner(build, work)
+
+    # Inputs: the real pair (its folder plus generated guidance in a copy) and synthetic scenes.
+    real = work / "av2-demo"
+    real.mkdir(exist_ok=True)
+    for f in demo.glob("*.npy"):
+        dst = real / f.name
+        if not dst.exists():
+            dst.symlink_to(f)
+    make_guidance(real, 0)
+    scenes = []
+    for s in SEEDS:
+        d = work / f"scene{s}"
+        subprocess.run([str(run.scene), str(d), str(s)], check=True, stdout=subprocess.DEVNULL)
+        make_guidance(d, s)
+        scenes.append(d)
+
+    lines = ["# Results", "",
+             "Generated by `python3 scripts/results.py --build build/release --shared ../shared` "
+             "(do not edit by hand). Every number is computed by the script from the output of "
+             "`rvloss-refine`, and every metric is recomputed from the tool's `.npy` outputs by an "
+             "independent numpy implementation of the official AV2 definitions, which must agree "
+             "to 1e-5. Metrics: official AV2 2024/2026 challenge definitions "
+             "([metrics.md](metrics.md)); dynamic bucket-normalized EPE (ratio, lower is better) "
+             "and three-way EPE in cm. Ground points are removed (av2-demo masks) before "
+             "clustering and are not evaluated. Clusters: HDBSCAN with OpenSceneFlow's settings. "
+             "Voting step 0.01 m.", ""]
+
+    # Table 1: offline refinement of estimate0.
+    # The av2-demo figure stays in the build folder: it is drawn from CC BY-NC-SA data.
+    js = run.refine(real, "refine_estimate0", "estimate0", png=work / "results_av2_demo.png")
+    lines += ["## 1. RVLoss as offline flow refinement (paper Tab. \"RVLoss as offline flow "
+              "refinement\")", "",
+              "`rvloss-refine --dir ../shared/data/av2-demo` (k = 10): the `estimate0.npy` "
+              "prediction (ICP-Flow) of the single av2-demo pair, refined.", "",
+              HEADER.format("flow"),
+              row("predicted (estimate0)", js["input"]),
+              row("refined rigid", js["rigid"]),
+              row("refined free-form", js["free"]), ""]
+    p, r, f = js["input"]["bucketed"], js["rigid"]["bucketed"], js["free"]["bucketed"]
+    claims = []
+
+    def cmp(cls, a, b):
+        x, y = nanget(a, cls, "dynamic"), nanget(b, cls, "dynamic")
+        if math.isnan(x) or math.isnan(y):
+            return None
+        return y < x
+
+    for cls, name in [("CAR", "Car"), ("OTHER_VEHICLES", "Other vehicles")]:
+        c = cmp(cls, p, r)
+        claims.append(f"- Paper: the refined rigid flow improves over the predicted flow for "
+                      f"{name}. Here: " + ("no dynamic points of this class." if c is None else
+                                           ("**agrees**" if c else "**does not agree**")) +
+                      f" ({f3(nanget(p, cls, 'dynamic'))} -> {f3(nanget(r, cls, 'dynamic'))}).")
+    c = cmp("PEDESTRIAN", p, r)
+    claims.append("- Paper: rigid refinement may degrade Pedestrian. Here: " +
+                  ("no pedestrians." if c is None else
+                   ("rigid **improves** Pedestrian, so the caveat does not show on this pair"
+                    if c else "rigid **degrades** Pedestrian, as the paper warns")) +
+                  f" ({f3(nanget(p, 'PEDESTRIAN', 'dynamic'))} -> "
+                  f"{f3(nanget(r, 'PEDESTRIAN', 'dynamic'))}).")
+    fm, pm, rm = (nanget(x, "mean_dynamic") for x in (f, p, r))
+    claims.append("- Paper: the refined free-form flow improves over a weaker prediction (DeFlow) "
+                  "but not over a strong one (DeltaFlow), with mean about 0.28, and is worse than "
+                  f"the rigid flow. Here: free-form mean {f3(fm)} vs predicted {f3(pm)} and rigid "
+                  f"{f3(rm)}: free-form is " + ("better" if fm < pm else "worse") +
+                  " than the prediction and " + ("better" if fm < rm else "worse") +
+                  " than the rigid flow.")
+    gt0 = np.load(real / "flow0.npy")[~np.load(real / "ground0.npy").astype(bool)]
+    n_moving = int(np.sum(np.linalg.norm(gt0, axis=1) >= 0.05))
+    claims.append(f"- Scope: one frame pair with {n_moving} moving non-ground points, against the "
+                  "paper's full AV2 val split; the numbers show direction, not statistics.")
+    lines += claims + [""]
+
+    # Table 2: ablation of k.
+    lines += ["## 2. Ablation of k (paper Tab. \"Ablation of k\")", "",
+              "The paper trains a network with each setting; here the runoff vote refines a fixed "
+              "guidance instead (the closest offline analogue), and the table reports the refined "
+              "**rigid** flow. \"Single stage\" is the rigid flow of each cluster's stage-1 winner "
+              "(the top GRF peak, `rvloss-refine --single-stage`, no stage-2 vote). This is *not* "
+              "k = 1: with k = 1 the stage-2 vote still re-votes the cluster's points with the one "
+              "candidate as guidance, which can move the result (SEMANTICS.md, stage 2). "
+              "Guidance: *untrained-like* = zero flow; *half-trained-like* = 0.7 x ground truth "
+              "+ 0.05 m bias in x on moving points + 0.05 m Gaussian noise; on av2-demo also "
+              "*estimate0*. Synthetic scenes: `rvloss::make_scene` seeds "
+              + ", ".join(map(str, SEEDS)) + " (ground removed, metrics pooled over the scenes).",
+              ""]
+    summary = []
+    variants = [("single stage", ["--single-stage"])] + [(f"k = {k}", ["--k", str(k)])
+                                                          for k in KS]
+    for data_name, frames in [("av2-demo", [real]), ("synthetic", scenes)]:
+        guides = [("estimate0", "estimate0")] if data_name == "av2-demo" else []
+        guides += [("untrained-like (zero)", "zero"), ("half-trained-like", "half")]
+        for gname, flow in guides:
+            lines += [f"### {data_name}, guidance {gname}", "", HEADER.format("variant")]
+            means = {}
+            for vname, extra in variants:
+                if len(frames) == 1:
+                    js = run.refine(frames[0], f"abl_{data_name}_{flow}_{vname.replace(' ', '')}",
+                                    flow, extra)
+                else:
+                    js = pooled(run, frames, f"abl_{data_name}_{flow}_{vname.replace(' ', '')}",
+                                flow, extra)
+                lines.append(row(vname, js["rigid"]))
+                means[vname] = nanget(js, "rigid", "bucketed", "mean_dynamic")
+            lines.append(row("(guidance itself)", js["input"]))
+            lines.append("")
+            lo = min(f3(v) for v in means.values() if not math.isnan(v))
+            best = " and ".join(k for k, v in means.items() if f3(v) == lo)
+            single = means["single stage"]
+            worst_two = max(v for k, v in means.items() if k != "single stage")
+            summary.append(
+                f"- {data_name}, {gname}: single stage mean {f3(single)}, two-stage "
+                f"{f3(min(v for k, v in means.items() if k != 'single stage'))}–{f3(worst_two)}; "
+                "single stage is " + ("the worst (**agrees**)" if single > worst_two else
+                                      "not the worst (**does not agree**)") +
+                f"; best: {best} (" + ("**agrees** with k = 10" if "k = 10" in best else
+                                              "paper: k = 10") + ").")
+    lines += ["Paper's claims: single stage has the highest mean error, more than 10 p.p. above "
+              "the two-stage variants; k = 10 is best. Here:", ""] + summary + [""]
+
+    run.refine(scenes[0], "picture_scene", "half", png=ROOT / "docs" / "results_synthetic.png")
+    lines += ["## 3. Pictures", "",
+              f"Bird's-eye view of synthetic scene {SEEDS[0]} (ground removed), 0.2 m per pixel: "
+              "half-trained-like guidance, refined rigid, refined free-form, ground truth. Hue = "
+              "direction, saturation = magnitude (full at 2 m per frame), grey = static "
+              "(< 0.05 m). The same figure for the av2-demo pair (guidance estimate0) is written "
+              "to `BUILD/results/results_av2_demo.png`; it is not committed because it is drawn "
+              "from the CC BY-NC-SA data.", "",
+              "![synthetic scene flows](results_synthetic.png)", "",
+              f"_{run.checked} flow evaluations were recomputed with numpy and matched the "
+              "tool's JSON._", ""]
+    Path(a.out).write_text("\n".join(lines))
+    print("\n".join(lines))
+    print(f"results.py: wrote {a.out} ({run.checked} evaluations cross-checked with numpy)")
+
+
+def pooled(run, frames, tag, flow, extra):
+    """Runs the tool on several frames at once (one --dir each): metrics pooled over frames."""
+    out = run.work / tag
+    cmd = [str(run.tool), "--flow-name", flow, "--out", str(out), "--json",
+           str(out / "metrics.json"), "--quiet", *extra]
+    for f in frames:
+        cmd += ["--dir", str(f)]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    js = json.loads((out / "metrics.json").read_text())
+    # Cross-check each frame on its own against a single-frame run is redundant; check the
+    # pooled JSON against numpy on the concatenated frames (pooled means are exact).
+    pcs, gts, clss, fl = [], [], [], {"input": [], "rigid": [], "free": []}
+    for i, f in enumerate(frames):
+        pcs.append(np.load(f / "pc0.npy"))
+        gts.append(np.load(f / "flow0.npy"))
+        clss.append(np.load(f / "class0.npy"))
+        fl["input"].append(np.load(f / f"{flow}.npy"))
+        fl["rigid"].append(np.load(out / f"{i:04d}" / "rigid.npy"))
+        fl["free"].append(np.load(out / f"{i:04d}" / "free.npy"))
+    pc, gt, cls = np.vstack(pcs), np.vstack(gts), np.concatenate(clss)
+    for k in fl:
+        ref = numpy_metrics(pc, np.vstack(fl[k]), gt, cls, np.ones(len(pc), bool))
+        if not close(ref, js[k]):
+            sys.exit(f"results.py: numpy recomputation disagrees on {tag}/{k}")
+        run.checked += 1
+    return js
+
+
+if __name__ == "__main__":
+    main()
