@@ -37,6 +37,8 @@ if(RVLOSS_INSTALL)
           DESTINATION ${RVLOSS_CMAKE_DIR})
 endif()
 
+include(cmake/rvlossCuda.cmake)  # RVLOSS_CUDA: the optional rvloss::cuda target
+
 if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES)
   include(cmake/rvlossWarnings.cmake)
 endif()

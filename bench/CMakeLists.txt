@@ -5,3 +5,8 @@ foreach(name rvloss hdbscan)
   target_link_libraries(${name}_bench PRIVATE rvloss::rvloss benchmark::benchmark)
   rvloss_warnings(${name}_bench)
 endforeach()
+
+# The CUDA backend against the CPU backend (RVLOSS_CUDA; run by bench/cuda/gpu_check.sh).
+if(RVLOSS_CUDA)
+  add_subdirectory(cuda)
+endif()
