@@ -5,6 +5,10 @@ foreach(name rvloss hdbscan)
   target_link_libraries(${name}_bench PRIVATE rvloss::rvloss benchmark::benchmark)
   rvloss_warnings(${name}_bench)
 endforeach()
+# Voting variants, policies, NN structures and compute() scaling (docs/benchmarks.md).
+add_executable(rvloss_variants_bench bench_variants.cpp)
+target_link_libraries(rvloss_variants_bench PRIVATE rvloss::rvloss benchmark::benchmark)
+rvloss_warnings(rvloss_variants_bench)
 
 # The CUDA backend against the CPU backend (RVLOSS_CUDA; run by bench/cuda/gpu_check.sh).
 if(RVLOSS_CUDA)
