@@ -14,16 +14,11 @@
 #include <rvloss/rvloss.hpp>
 #include <vector>
 
-#include "bench_scene.hpp"
+#include "bench_compute.hpp"
 
 namespace {
 
-const bench::Pair& pair_of(Eigen::Index n) {
-  static std::map<Eigen::Index, std::unique_ptr<bench::Pair>> cache;
-  auto& p = cache[n];
-  if (!p) p = std::make_unique<bench::Pair>(bench::make_pair(n));
-  return *p;
-}
+using bench::pair_of;
 
 /// Stage-1 votes of the 40k pair's forward direction, grouped by cluster.
 struct StageOneVotes {
@@ -102,15 +97,7 @@ class SortOnlyVotes {
     bins_.clear();
   }
   void add(rvloss::Key key) { keys_.push_back(key); }
-  void finalize() {
-    std::sort(keys_.begin(), keys_.end());
-    for (std::size_t i = 0; i < keys_.size();) {
-      std::size_t j = i + 1;
-      while (j < keys_.size() && keys_[j] == keys_[i]) ++j;
-      bins_.push_back({keys_[i], static_cast<std::uint32_t>(j - i)});
-      i = j;
-    }
-  }
+  void finalize() { rvloss::count_sorted(keys_, bins_); }
   const std::vector<rvloss::Bin>& bins() const { return bins_; }
   std::uint32_t count(rvloss::Key key) const {
     const auto it = std::lower_bound(bins_.begin(), bins_.end(), key,
@@ -224,18 +211,12 @@ struct SizeK : rvloss::DefaultPolicy {
 
 template <class Policy>
 void BM_ComputePolicy(benchmark::State& state) {
-  const auto& p = pair_of(state.range(0));
-  rvloss::Options opt;
-  opt.num_threads = static_cast<int>(state.range(1));
-  rvloss::Timings sum;
-  for (auto _ : state) {
-    const auto r = rvloss::compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
-    benchmark::DoNotOptimize(r.loss);
-    sum.stage2 += r.timings.stage2;
-    sum.total += r.timings.total;
-  }
-  const auto it = static_cast<double>(state.iterations());
-  state.counters["stage2_ms"] = 1e3 * sum.stage2 / it;
+  bench::run_compute<Policy>(state, pair_of(state.range(0)), static_cast<int>(state.range(1)));
+}
+
+/// compute() cases at 40k points on one thread.
+void at_40k(benchmark::internal::Benchmark* b) {
+  b->Args({40000, 1})->ArgNames({"n", "threads"})->Unit(benchmark::kMillisecond)->UseRealTime();
 }
 
 /// nanoflann's own single-NN search (KNNResultSet of 1) over P1 for the guided queries P0 + F0,
@@ -296,46 +277,14 @@ BENCHMARK(BM_StageOneVote<rvloss::HashVotes, rvloss::PeakNms>)->Unit(benchmark::
 BENCHMARK(BM_StageOneVote<LocalGridVotes, rvloss::PeakNms>)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_StageOneVote<rvloss::SortedVotes, rvloss::MaxPoolNms>)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_StageOneVoteDenseGlobal)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_ComputePolicy<FixedK<1>>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<FixedK<3>>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<FixedK<5>>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<FixedK<10>>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<FixedK<20>>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<RangeStep>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<SizeK>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK(BM_ComputePolicy<rvloss::PaperMaxPoolPolicy>)
-    ->Args({40000, 1})
-    ->ArgNames({"n", "threads"})
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
+BENCHMARK(BM_ComputePolicy<FixedK<1>>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<FixedK<3>>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<FixedK<5>>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<FixedK<10>>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<FixedK<20>>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<RangeStep>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<SizeK>)->Apply(at_40k);
+BENCHMARK(BM_ComputePolicy<rvloss::PaperMaxPoolPolicy>)->Apply(at_40k);
 BENCHMARK(BM_ComputePolicy<rvloss::DefaultPolicy>)
     ->ArgsProduct({{10000, 40000, 80000, 160000}, {1, 2}})
     ->ArgNames({"n", "threads"})

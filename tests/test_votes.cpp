@@ -90,3 +90,19 @@ TEST_CASE("votes: top_bin takes the most votes, ties to the smallest key") {
   CHECK(rvloss::top_bin(v).key == rvloss::make_key(-1, 3));
   CHECK(rvloss::top_bin(v).count == 2);
 }
+
+TEST_CASE("votes: count_sorted sorts and run-length counts, appending to the bins") {
+  std::vector<rvloss::Key> keys{rvloss::make_key(2, -1), rvloss::make_key(-3, 4),
+                                rvloss::make_key(2, -1), rvloss::make_key(0, 0),
+                                rvloss::make_key(2, -1)};
+  std::vector<rvloss::Bin> bins{{rvloss::make_key(9, 9), 7}};
+  rvloss::count_sorted(keys, bins);
+  REQUIRE(bins.size() == 4);
+  CHECK(bins[0].count == 7);
+  CHECK((bins[1].key == rvloss::make_key(-3, 4) && bins[1].count == 1));
+  CHECK((bins[2].key == rvloss::make_key(0, 0) && bins[2].count == 1));
+  CHECK((bins[3].key == rvloss::make_key(2, -1) && bins[3].count == 3));
+  std::vector<rvloss::Key> none;
+  rvloss::count_sorted(none, bins);
+  CHECK(bins.size() == 4);
+}

@@ -56,6 +56,17 @@ struct Bin {
   std::uint32_t count;
 };
 
+/// Sorts `keys` and appends one bin per distinct key to `bins`, in key order.
+inline void count_sorted(std::vector<Key>& keys, std::vector<Bin>& bins) {
+  std::sort(keys.begin(), keys.end());
+  for (std::size_t i = 0; i < keys.size();) {
+    std::size_t j = i + 1;
+    while (j < keys.size() && keys[j] == keys[i]) ++j;
+    bins.push_back({keys[i], static_cast<std::uint32_t>(j - i)});
+    i = j;
+  }
+}
+
 /// Default container: votes appended to a vector, then counted, `count` is a binary search
 /// over the bins sorted by key. When the votes' (ix, iy) bounding box is small against the
 /// number of votes they are counted on a dense grid local to that box (O(votes + cells)),
@@ -91,13 +102,7 @@ class SortedVotes {
                grid_[c]});
       return;
     }
-    std::sort(keys_.begin(), keys_.end());
-    for (std::size_t i = 0; i < keys_.size();) {
-      std::size_t j = i + 1;
-      while (j < keys_.size() && keys_[j] == keys_[i]) ++j;
-      bins_.push_back({keys_[i], static_cast<std::uint32_t>(j - i)});
-      i = j;
-    }
+    count_sorted(keys_, bins_);
   }
   /// Bins sorted by key.
   const std::vector<Bin>& bins() const { return bins_; }

@@ -1,0 +1,51 @@
+#pragma once
+// Shared by the Google Benchmark executables: the cached synthetic pairs and a compute() case
+// whose counters give the time per stage.
+
+#include <benchmark/benchmark.h>
+
+#include <map>
+#include <memory>
+#include <rvloss/compute.hpp>
+
+#include "bench_scene.hpp"
+
+namespace bench {
+
+/// The benchmark pair of about `n` points per sweep, made once per process.
+inline const Pair& pair_of(Eigen::Index n) {
+  static std::map<Eigen::Index, std::unique_ptr<Pair>> cache;
+  auto& p = cache[n];
+  if (!p) p = std::make_unique<Pair>(make_pair(n));
+  return *p;
+}
+
+/// compute() on `p` with `threads` threads and `Policy`; counters are milliseconds per call in
+/// each stage (both directions).
+template <class Policy>
+void run_compute(benchmark::State& state, const Pair& p, int threads) {
+  rvloss::Options opt;
+  opt.num_threads = threads;
+  rvloss::Timings sum;
+  for (auto _ : state) {
+    const auto r = rvloss::compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
+    benchmark::DoNotOptimize(r.loss);
+    sum.trees += r.timings.trees;
+    sum.stage1 += r.timings.stage1;
+    sum.vote1 += r.timings.vote1;
+    sum.stage2 += r.timings.stage2;
+    sum.free += r.timings.free;
+    sum.backward_nn += r.timings.backward_nn;
+    sum.loss += r.timings.loss;
+  }
+  const auto it = static_cast<double>(state.iterations());
+  state.counters["L0"] = static_cast<double>(p.P0.rows());
+  state.counters["trees_ms"] = 1e3 * sum.trees / it;
+  state.counters["stage1_ms"] = 1e3 * sum.stage1 / it;
+  state.counters["vote1_ms"] = 1e3 * sum.vote1 / it;
+  state.counters["stage2_ms"] = 1e3 * sum.stage2 / it;
+  state.counters["free_ms"] = 1e3 * sum.free / it;
+  state.counters["backnn_ms"] = 1e3 * sum.backward_nn / it;
+}
+
+}  // namespace bench
