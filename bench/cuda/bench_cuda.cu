@@ -17,8 +17,6 @@
 
 namespace {
 
-using RowsF = Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>;
-
 struct FloatPair {
   Eigen::MatrixX3f P0, P1, F0;
   Eigen::VectorXi c0, c1;
@@ -40,23 +38,13 @@ const FloatPair& pair_of(Eigen::Index n) {
 void BM_CudaCompute(benchmark::State& state) {
   const FloatPair& p = pair_of(state.range(0));
   namespace d = rvloss::cuda::detail;
-  const RowsF P0 = p.P0, P1 = p.P1, F0 = p.F0;
-  const auto L0 = static_cast<std::size_t>(P0.rows()), L1 = static_cast<std::size_t>(P1.rows());
+  const auto L0 = static_cast<std::size_t>(p.P0.rows()), L1 = static_cast<std::size_t>(p.P1.rows());
   cudaStream_t stream;
   d::check_cuda(cudaStreamCreate(&stream), "cudaStreamCreate");
   {
     rvloss::cuda::Workspace ws(stream);
-    const auto dp0 = d::upload(ws, P0.data(), 3 * L0), dp1 = d::upload(ws, P1.data(), 3 * L1),
-               df0 = d::upload(ws, F0.data(), 3 * L0);
-    const auto dc0 = d::upload(ws, p.c0.data(), L0), dc1 = d::upload(ws, p.c1.data(), L1);
-    rvloss::cuda::DeviceInputs in;
-    in.P0 = dp0.get();
-    in.L0 = static_cast<std::int64_t>(L0);
-    in.P1 = dp1.get();
-    in.L1 = static_cast<std::int64_t>(L1);
-    in.F0 = df0.get();
-    in.c0 = dc0.get();
-    in.c1 = dc1.get();
+    const d::Uploaded up = d::upload_inputs(ws, p.P0, p.P1, p.F0, p.c0, p.c1);
+    const rvloss::cuda::DeviceInputs& in = up.in;
     d::Buffer<float> loss(ws, 1), grad(ws, 3 * L0);
     rvloss::cuda::DeviceOutputs out;
     out.loss = loss.get();

@@ -328,21 +328,11 @@ TEST_CASE("cuda compute: identical output on repeated runs, workspaces and threa
 
 TEST_CASE("cuda compute: device entry points with caller buffers and a kept workspace") {
   const FloatScene s = small_scene(5, 3, 30, 20, 0.1);
-  const RowsF P0 = s.P0, P1 = s.P1, F0 = s.F0;
-  const auto L0 = static_cast<std::size_t>(P0.rows()), L1 = static_cast<std::size_t>(P1.rows());
+  const auto L0 = static_cast<std::size_t>(s.P0.rows()), L1 = static_cast<std::size_t>(s.P1.rows());
   rvloss::cuda::Workspace ws;
   namespace d = rvloss::cuda::detail;
-  const auto dp0 = d::upload(ws, P0.data(), 3 * L0), dp1 = d::upload(ws, P1.data(), 3 * L1),
-             df0 = d::upload(ws, F0.data(), 3 * L0);
-  const auto dc0 = d::upload(ws, s.c0.data(), L0), dc1 = d::upload(ws, s.c1.data(), L1);
-  rvloss::cuda::DeviceInputs in;
-  in.P0 = dp0.get();
-  in.L0 = static_cast<std::int64_t>(L0);
-  in.P1 = dp1.get();
-  in.L1 = static_cast<std::int64_t>(L1);
-  in.F0 = df0.get();
-  in.c0 = dc0.get();
-  in.c1 = dc1.get();
+  const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
+  const rvloss::cuda::DeviceInputs& in = up.in;
   const rvloss::Options opt;
   const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
   for (int round = 0; round < 2; ++round) {
@@ -410,23 +400,14 @@ TEST_CASE("cuda compute: bad input throws what the CPU throws, naming the argume
 
 TEST_CASE("cuda compute: device entry points check what raw pointers allow") {
   const FloatScene s = small_scene(4, 2, 10, 5, 0.1);
-  const RowsF P0 = s.P0, P1 = s.P1, F0 = s.F0;
-  const auto L0 = static_cast<std::size_t>(P0.rows()), L1 = static_cast<std::size_t>(P1.rows());
+  const auto L0 = static_cast<std::size_t>(s.P0.rows()), L1 = static_cast<std::size_t>(s.P1.rows());
   namespace d = rvloss::cuda::detail;
   rvloss::cuda::Workspace ws;
-  RowsF bad = P1;
+  RowsF bad = s.P1;
   bad(2, 2) = std::numeric_limits<float>::quiet_NaN();
-  const auto dp0 = d::upload(ws, P0.data(), 3 * L0), dp1 = d::upload(ws, P1.data(), 3 * L1),
-             df0 = d::upload(ws, F0.data(), 3 * L0), dbad = d::upload(ws, bad.data(), 3 * L1);
-  const auto dc0 = d::upload(ws, s.c0.data(), L0), dc1 = d::upload(ws, s.c1.data(), L1);
-  rvloss::cuda::DeviceInputs in;
-  in.P0 = dp0.get();
-  in.L0 = static_cast<std::int64_t>(L0);
-  in.P1 = dp1.get();
-  in.L1 = static_cast<std::int64_t>(L1);
-  in.F0 = df0.get();
-  in.c0 = dc0.get();
-  in.c1 = dc1.get();
+  const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
+  const auto dbad = d::upload(ws, bad.data(), 3 * L1);
+  const rvloss::cuda::DeviceInputs& in = up.in;
   d::Buffer<float> loss(ws, 1), grad(ws, 3 * L0);
   rvloss::cuda::DeviceOutputs out;
   out.loss = loss.get();

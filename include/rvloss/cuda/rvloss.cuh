@@ -380,6 +380,43 @@ Buffer<T> upload(Workspace& ws, const T* host, std::size_t n) {
   return b;
 }
 
+/// Host clouds and labels copied into Workspace buffers (with the host copies the transfers
+/// read from), and the DeviceInputs that point at them.
+struct Uploaded {
+  std::vector<float> p0, p1, f0;
+  std::vector<std::int32_t> l0, l1;
+  Buffer<float> dp0, dp1, df0;
+  Buffer<std::int32_t> dc0, dc1;
+  DeviceInputs in;
+};
+
+/// Uploads `P0`, `P1`, `F0` (any float clouds with `traits`) and `c0`, `c1` (`c1` may be empty,
+/// then `in.c1` is null, as refine() allows).
+template <class CloudP0, class CloudP1, class CloudF0>
+Uploaded upload_inputs(Workspace& ws, const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
+                       const Eigen::Ref<const Eigen::VectorXi>& c0,
+                       const Eigen::Ref<const Eigen::VectorXi>& c1) {
+  Uploaded u;
+  u.p0 = pack_rows(P0);
+  u.p1 = pack_rows(P1);
+  u.f0 = pack_rows(F0);
+  u.l0.assign(c0.data(), c0.data() + c0.size());
+  u.l1.assign(c1.data(), c1.data() + c1.size());
+  u.dp0 = upload(ws, u.p0.data(), u.p0.size());
+  u.dp1 = upload(ws, u.p1.data(), u.p1.size());
+  u.df0 = upload(ws, u.f0.data(), u.f0.size());
+  u.dc0 = upload(ws, u.l0.data(), u.l0.size());
+  u.dc1 = upload(ws, u.l1.data(), u.l1.size());
+  u.in.P0 = u.dp0.get();
+  u.in.L0 = traits::size(P0);
+  u.in.P1 = u.dp1.get();
+  u.in.L1 = traits::size(P1);
+  u.in.F0 = u.df0.get();
+  u.in.c0 = u.dc0.get();
+  u.in.c1 = u.l1.empty() ? nullptr : u.dc1.get();
+  return u;
+}
+
 /// Downloads a row-major n x 3 device array into an Eigen matrix.
 inline Points<float> download_rows(Workspace& ws, const float* device, std::size_t n) {
   Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> rows(static_cast<Eigen::Index>(n), 3);
@@ -414,26 +451,9 @@ Result<float> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
                           " entries but P1 has ", traits::size(P1), " rows");
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   const auto L1 = static_cast<std::size_t>(traits::size(P1));
-  const std::vector<float> p0 = detail::pack_rows(P0), p1 = detail::pack_rows(P1),
-                           f0 = detail::pack_rows(F0);
-  const std::vector<std::int32_t> l0(c0.data(), c0.data() + c0.size()),
-      l1(c1.data(), c1.data() + c1.size());
-
   Workspace ws(stream);
-  const auto dp0 = detail::upload(ws, p0.data(), p0.size());
-  const auto dp1 = detail::upload(ws, p1.data(), p1.size());
-  const auto df0 = detail::upload(ws, f0.data(), f0.size());
-  const auto dc0 = detail::upload(ws, l0.data(), l0.size());
-  const auto dc1 = detail::upload(ws, l1.data(), l1.size());
-  DeviceInputs in;
-  in.P0 = dp0.get();
-  in.L0 = static_cast<std::int64_t>(L0);
-  in.P1 = dp1.get();
-  in.L1 = static_cast<std::int64_t>(L1);
-  in.F0 = df0.get();
-  in.c0 = dc0.get();
-  in.c1 = dc1.get();
-  const DeviceResult d = compute(in, opt, ws);
+  const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, c1);
+  const DeviceResult d = compute(up.in, opt, ws);
 
   Result<float> r;
   r.loss = d.loss;
@@ -467,23 +487,9 @@ RefineResult<float> refine(const CloudP0& P0, const CloudP1& P1, const CloudF0& 
   rvloss::detail::require(traits::size(P1) > 0, "P1", "is empty");
   rvloss::detail::check_cloud(P1, "P1");
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
-  const std::vector<float> p0 = detail::pack_rows(P0), p1 = detail::pack_rows(P1),
-                           f0 = detail::pack_rows(F0);
-  const std::vector<std::int32_t> l0(c0.data(), c0.data() + c0.size());
-
   Workspace ws(stream);
-  const auto dp0 = detail::upload(ws, p0.data(), p0.size());
-  const auto dp1 = detail::upload(ws, p1.data(), p1.size());
-  const auto df0 = detail::upload(ws, f0.data(), f0.size());
-  const auto dc0 = detail::upload(ws, l0.data(), l0.size());
-  DeviceInputs in;
-  in.P0 = dp0.get();
-  in.L0 = static_cast<std::int64_t>(L0);
-  in.P1 = dp1.get();
-  in.L1 = traits::size(P1);
-  in.F0 = df0.get();
-  in.c0 = dc0.get();
-  const DeviceRefineResult d = refine(in, opt, ws);
+  const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, Eigen::VectorXi());
+  const DeviceRefineResult d = refine(up.in, opt, ws);
   RefineResult<float> r;
   r.rigid = detail::download_rows(ws, d.rigid.data(), L0);
   r.free = detail::download_rows(ws, d.free.data(), L0);
