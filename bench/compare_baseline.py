@@ -7,7 +7,8 @@ Pairs: the benchmark's synthetic scenes at each of --sizes points (written by
 --av2 is given and present, the real pair (ground removed, estimate0 as guidance, HDBSCAN
 clusters with the OpenSceneFlow preset). For each pair it times the numpy baseline
 (single-threaded, best of --repeat) and the Google Benchmark case BM_ComputeData/threads:T
-(median of --repeat) for T = 1, 2, and prints a markdown table with the ratios.
+(median of --repeat) for T = 1, 2, and prints a markdown table with the ratios and one with
+rvloss's time per stage.
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
@@ -21,6 +22,7 @@ import tempfile
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+STAGES = ("trees", "stage1", "vote1", "stage2", "free", "backnn")
 
 
 def baseline_seconds(indir, repeat):
@@ -43,7 +45,8 @@ def rvloss_seconds(bench, indir, threads, repeat):
     if not median:
         sys.exit(f"no benchmark matched {flt}")
     scale = {"ms": 1e-3, "us": 1e-6, "ns": 1e-9, "s": 1.0}[median[0]["time_unit"]]
-    return median[0]["real_time"] * scale
+    stages = {k: median[0].get(k + "_ms", float("nan")) for k in STAGES}
+    return median[0]["real_time"] * scale, stages
 
 
 def av2_pair(build, data, indir):
@@ -85,15 +88,23 @@ def main():
         L0 = len(np.load(os.path.join(indir, "P0.npy")))
         L1 = len(np.load(os.path.join(indir, "P1.npy")))
         base = baseline_seconds(indir, args.repeat)
-        t1 = rvloss_seconds(bench, indir, 1, args.repeat)
-        t2 = rvloss_seconds(bench, indir, 2, args.repeat)
-        rows.append((name, L0, L1, base, t1, t2))
+        t1, s1 = rvloss_seconds(bench, indir, 1, args.repeat)
+        t2, s2 = rvloss_seconds(bench, indir, 2, args.repeat)
+        rows.append((name, L0, L1, base, t1, t2, s1, s2))
     print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
           "rvloss, 2 threads (s) | ratio |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for name, L0, L1, base, t1, t2 in rows:
+    for name, L0, L1, base, t1, t2, _, _ in rows:
         print(f"| {name} | {L0} | {L1} | {base:.3f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
               f"{base / t2:.1f}x |")
+    print()
+    print("rvloss per stage (ms per call, medians of the same runs):")
+    print()
+    print("| pair | threads | " + " | ".join(STAGES) + " |")
+    print("|---|---:|" + "---:|" * len(STAGES))
+    for name, *_, s1, s2 in rows:
+        for t, st in ((1, s1), (2, s2)):
+            print(f"| {name} | {t} | " + " | ".join(f"{st[k]:.1f}" for k in STAGES) + " |")
 
 
 if __name__ == "__main__":

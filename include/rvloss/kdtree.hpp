@@ -7,8 +7,9 @@
 /// nanoflann builds the tree (and answers `knn` and `radius_visit`); `nearest` runs on a flat
 /// copy of it: children stored side by side with their bounding boxes, and per node an "outer
 /// box" that every point outside the node lies on or beyond. A search scans the leaf that the
-/// query falls in, then climbs, searching the siblings that the best ball reaches, until the
-/// ball fits inside the outer box of the current node. A hint only says where to look first.
+/// query falls in (with a hint: the hint's leaf, the hint being the best point so far), then
+/// climbs, searching the siblings that the best ball reaches, until the ball fits inside the
+/// outer box of the current node. A hint only says where to look first.
 
 #include <Eigen/Core>
 #include <algorithm>
