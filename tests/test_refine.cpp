@@ -77,7 +77,9 @@ TEST_CASE("refine: hash-map votes and sorted votes agree") {
   CHECK(a.free == b.free);
 }
 
-TEST_CASE("refine: the runoff vote gives the same result whatever order it visits the points in") {
+TEST_CASE(
+    "refine: the runoff vote gives the same result whatever order it visits the points in and "
+    "whatever stage-1 hints it gets") {
   const auto s = scenes::random_scene(31, 6, 60, 120, 0.05);
   const rvloss::VotePlan plan = rvloss::make_plan(s.P0, s.c0, {}, rvloss::DefaultPolicy{},
                                                   rvloss::detail::motion_bound(s.P0, s.P1));
@@ -88,20 +90,34 @@ TEST_CASE("refine: the runoff vote gives the same result whatever order it visit
     reversed[i] = static_cast<std::uint32_t>(reversed.size() - 1 - i);
   const std::vector<std::vector<std::uint32_t>> orders{
       {}, own.leaf_order(), rvloss::spatial_order(s.P0), reversed};
+  // Stage-1 hints: none, "no hint" everywhere, random points, far points, the exact answers.
+  const auto n0 = static_cast<std::size_t>(s.P0.rows());
+  const auto n1 = static_cast<std::uint32_t>(s.P1.rows());
+  std::vector<std::uint32_t> random(n0), far(n0, 0), exact(n0);
+  scenes::Rng rng(5);
+  for (std::size_t i = 0; i < n0; ++i) {
+    const auto row = static_cast<Eigen::Index>(i);
+    random[i] = i % 3 ? static_cast<std::uint32_t>(rng.uniform(0, n1 - 1)) : rvloss::kNoHint;
+    exact[i] = tree.nearest(Eigen::Vector3d(s.P0.row(row) + s.F0.row(row)));
+  }
+  const std::vector<std::vector<std::uint32_t>> hints{
+      {}, std::vector<std::uint32_t>(n0, rvloss::kNoHint), random, far, exact};
   rvloss::Points<double> rigid0, free0;
   for (std::size_t k = 0; k < orders.size(); ++k) {
     for (const int threads : {1, 2}) {
-      rvloss::Points<double> rigid, free;
-      rvloss::Timings t;
-      rvloss::detail::runoff(s.P0, tree, s.F0, plan, rvloss::DefaultPolicy{}, threads, rigid, free,
-                             t, orders[k]);
-      if (k == 0 && threads == 1) {
-        rigid0 = rigid;
-        free0 = free;
-        continue;
+      for (std::size_t h = 0; h < hints.size(); ++h) {
+        rvloss::Points<double> rigid, free;
+        rvloss::Timings t;
+        rvloss::detail::runoff(s.P0, tree, s.F0, plan, rvloss::DefaultPolicy{}, threads, rigid,
+                               free, t, orders[k], hints[h]);
+        if (k == 0 && threads == 1 && h == 0) {
+          rigid0 = rigid;
+          free0 = free;
+          continue;
+        }
+        REQUIRE(rigid == rigid0);
+        REQUIRE(free == free0);
       }
-      REQUIRE(rigid == rigid0);
-      REQUIRE(free == free0);
     }
   }
   const auto expect = oracle::runoff(s.P0, s.P1, s.F0, s.c0, 0.01, 10);

@@ -91,26 +91,38 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   // are close and each answer seeds the next search well.
   const std::vector<std::uint32_t> order0 =
       opt.bidirectional ? tree0->leaf_order() : spatial_order(P0);
-  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, order0);
-  Eigen::MatrixX3d grad;
-  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
 
+  // The backward NN comes first: its answers seed both stage-1 searches. The backward query
+  // P1_j + F1_j = P1_j - F0[nn_j] lies within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j
+  // with nn_j = i puts P1_j near the forward query P0_i + F0_i.
+  std::vector<std::uint32_t> nn, hints0;
   if (opt.bidirectional) {
     t0 = std::chrono::steady_clock::now();
-    std::vector<std::uint32_t> nn(static_cast<std::size_t>(L1));
+    nn.resize(static_cast<std::size_t>(L1));
     const std::vector<std::uint32_t> order1 = tree1->leaf_order();
     warped->nearest_batch(
         nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
         nn.data(), nt, order1.data());
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
+    hints0.assign(static_cast<std::size_t>(L0), kNoHint);
     for (Eigen::Index j = 0; j < L1; ++j) {
-      r.nn[j] = static_cast<int>(nn[static_cast<std::size_t>(j)]);
+      const std::uint32_t i = nn[static_cast<std::size_t>(j)];
+      r.nn[j] = static_cast<int>(i);
       r.flow1.row(j) = -traits::point(F0, r.nn[j]).transpose();
+      if (hints0[i] == kNoHint) hints0[i] = static_cast<std::uint32_t>(j);
     }
     t.backward_nn += detail::seconds_since(t0);
+    t.nn_queries += nn.size();
+  }
 
-    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, order1);
+  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, order0, hints0);
+  Eigen::MatrixX3d grad;
+  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
+
+  if (opt.bidirectional) {
+    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t,
+                   tree1->leaf_order(), nn);
     t0 = std::chrono::steady_clock::now();
     Eigen::MatrixX3d grad1;
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);

@@ -70,14 +70,16 @@ inline std::vector<std::uint32_t> visit_order(const VotePlan& plan,
 
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
 /// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`. Points are
-/// visited cluster by cluster in the order of `spatial` (see visit_order()); the results do not
-/// depend on it.
+/// visited cluster by cluster in the order of `spatial` (see visit_order()); `hints` (per row of
+/// P, indices into Q near P_i + G_i, kNoHint = none; empty = none) seed stage 1. The results
+/// depend on neither.
 /// Each NN query is seeded with a nearby answer: the previous point's in stage 1, the point's
 /// previous candidate's (or stage 1's) in stage 2, the closest stage-2 answer for the free form.
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
-            Timings& t, const std::vector<std::uint32_t>& spatial = {}) {
+            Timings& t, const std::vector<std::uint32_t>& spatial = {},
+            const std::vector<std::uint32_t>& hints = {}) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
   using Votes = typename Policy::votes_type;
   const ClusterIndex& ci = plan.clusters;
@@ -88,7 +90,10 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   const std::vector<std::uint32_t> order = visit_order(plan, spatial);
   std::vector<std::uint32_t> nn1;
   std::vector<Key> keys1;
-  guided_motions(P, Q, G, plan, nt, nn1, keys1, order.data());
+  require(hints.empty() || hints.size() == ci.order.size(), "hints", "has ", hints.size(),
+          " entries for a cloud of ", ci.order.size(), " points");
+  guided_motions(P, Q, G, plan, nt, nn1, keys1, order.data(),
+                 hints.empty() ? nullptr : hints.data());
   t.stage1 += seconds_since(t0);
 
   t0 = std::chrono::steady_clock::now();
@@ -196,6 +201,9 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
     }
   });
   t.stage2 += seconds_since(t0);
+  t.nn_queries += ci.order.size() + block[nc];
+  for (std::size_t c = 0; c < nc; ++c)
+    if (!reused[c]) t.nn_queries += ci.cluster_size(c);
 
   t0 = std::chrono::steady_clock::now();
   parallel_for(ci.order.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
