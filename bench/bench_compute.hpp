@@ -37,6 +37,8 @@ void run_compute(benchmark::State& state, const Pair& p, int threads) {
     sum.free += r.timings.free;
     sum.backward_nn += r.timings.backward_nn;
     sum.loss += r.timings.loss;
+    sum.total += r.timings.total;
+    sum.nn_queries = r.timings.nn_queries;
   }
   const auto it = static_cast<double>(state.iterations());
   state.counters["L0"] = static_cast<double>(p.P0.rows());
@@ -46,6 +48,14 @@ void run_compute(benchmark::State& state, const Pair& p, int threads) {
   state.counters["stage2_ms"] = 1e3 * sum.stage2 / it;
   state.counters["free_ms"] = 1e3 * sum.free / it;
   state.counters["backnn_ms"] = 1e3 * sum.backward_nn / it;
+  // Whole-call time per NN search, and the share of the call outside the four NN stages
+  // (which also hold their quantization and stage-2 vote, so the share outside NN search is
+  // larger).
+  const auto queries = static_cast<double>(sum.nn_queries);
+  state.counters["nn_queries"] = queries;
+  state.counters["ns_per_query"] = 1e9 * sum.total / it / queries;
+  state.counters["outside_nn_stages"] =
+      1 - (sum.stage1 + sum.stage2 + sum.free + sum.backward_nn) / sum.total;
 }
 
 }  // namespace bench

@@ -23,6 +23,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STAGES = ("trees", "stage1", "vote1", "stage2", "free", "backnn")
+EXTRA = ("ns_per_query", "outside_nn_stages")
 
 
 def baseline_seconds(indir, repeat):
@@ -40,12 +41,14 @@ def rvloss_seconds(bench, indir, threads, repeat):
                           f"--benchmark_repetitions={repeat}",
                           "--benchmark_report_aggregates_only=true"],
                          check=True, capture_output=True, text=True, env=env)
-    median = [b for b in json.loads(res.stdout)["benchmarks"]
-              if b.get("aggregate_name") == "median"]
+    # One repetition reports no aggregates: its only run is the median.
+    rows = json.loads(res.stdout)["benchmarks"]
+    median = [b for b in rows if b.get("aggregate_name") == "median" or repeat < 2]
     if not median:
         sys.exit(f"no benchmark matched {flt}")
     scale = {"ms": 1e-3, "us": 1e-6, "ns": 1e-9, "s": 1.0}[median[0]["time_unit"]]
     stages = {k: median[0].get(k + "_ms", float("nan")) for k in STAGES}
+    stages.update({k: median[0].get(k, float("nan")) for k in EXTRA})
     return median[0]["real_time"] * scale, stages
 
 
@@ -100,11 +103,12 @@ def main():
     print()
     print("rvloss per stage (ms per call, medians of the same runs):")
     print()
-    print("| pair | threads | " + " | ".join(STAGES) + " |")
-    print("|---|---:|" + "---:|" * len(STAGES))
+    print("| pair | threads | " + " | ".join(STAGES) + " | ns per NN search | outside NN stages |")
+    print("|---|---:|" + "---:|" * (len(STAGES) + 2))
     for name, *_, s1, s2 in rows:
         for t, st in ((1, s1), (2, s2)):
-            print(f"| {name} | {t} | " + " | ".join(f"{st[k]:.1f}" for k in STAGES) + " |")
+            print(f"| {name} | {t} | " + " | ".join(f"{st[k]:.1f}" for k in STAGES) +
+                  f" | {st['ns_per_query']:.0f} | {100 * st['outside_nn_stages']:.0f}% |")
 
 
 if __name__ == "__main__":

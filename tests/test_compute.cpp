@@ -298,3 +298,35 @@ TEST_CASE("compute: a NaN deep inside a large cloud is reported with its row") {
                        doctest::Contains("F0: non-finite value in row 77777"),
                        rvloss::invalid_argument);
 }
+
+TEST_CASE("compute: timings count every NN search") {
+  // A box translated by a whole number of bins: one candidate, which wins stage 2, so the
+  // free-form flow reuses its answers: L0 guided + L0 stage-2 searches.
+  scenes::Rng rng(3);
+  Eigen::MatrixX3d P(200, 3);
+  for (int i = 0; i < 200; ++i)
+    P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
+  const Eigen::RowVector3d t(0.37, -0.52, 0);
+  const Eigen::MatrixX3d Q = P.rowwise() + t;
+  const Eigen::MatrixX3d F = Eigen::MatrixX3d::Zero(200, 3).rowwise() + t;
+  rvloss::Options opt;
+  opt.bidirectional = false;
+  const Eigen::VectorXi one = Eigen::VectorXi::Zero(200);
+  CHECK(rvloss::compute(P, Q, F, one, one, opt).timings.nn_queries == 400);
+
+  // In general: guided, stage-2 and backward searches, plus at most one free-form search per
+  // point.
+  const auto s = scenes::random_scene(7, 6, 40, 50, 0.2);
+  const auto r = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1);
+  const auto stage2 = [](const auto& grf) {
+    std::size_t n = 0;
+    for (std::size_t c = 0; c < grf.first.clusters.size(); ++c)
+      n += grf.first.clusters.cluster_size(c) * (grf.second.offsets[c + 1] - grf.second.offsets[c]);
+    return n;
+  };
+  const auto L0 = static_cast<std::size_t>(s.P0.rows()), L1 = static_cast<std::size_t>(s.P1.rows());
+  const std::size_t fixed = L0 + L1 + L1 + stage2(rvloss::grf(s.P0, s.P1, s.F0, s.c0)) +
+                            stage2(rvloss::grf(s.P1, s.P0, r.flow1, s.c1));
+  CHECK(r.timings.nn_queries >= fixed);
+  CHECK(r.timings.nn_queries <= fixed + L0 + L1);
+}

@@ -2,6 +2,8 @@
 /// \file options.hpp
 /// Options of compute() and refine().
 
+#include <cstddef>
+
 namespace rvloss {
 
 /// Settings of the runoff vote and the loss. Defaults are the paper's.
@@ -14,16 +16,17 @@ struct Options {
   int num_threads = 0;        ///< worker threads, 0 = all cores; results do not depend on it
 };
 
-/// Wall-clock seconds spent in each stage (both directions summed).
+/// Wall-clock seconds spent in each stage (both directions summed), and the number of NN searches.
 struct Timings {
-  double trees = 0;        ///< building the KD-trees
-  double stage1 = 0;       ///< guided NN queries and their quantization
-  double vote1 = 0;        ///< stage-1 histograms, NMS and top-k
-  double stage2 = 0;       ///< candidate NN queries and the stage-2 vote
-  double free = 0;         ///< free-form NN queries
-  double backward_nn = 0;  ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|
-  double loss = 0;         ///< loss and gradient
-  double total = 0;        ///< the whole call
+  double trees = 0;            ///< building the KD-trees
+  double stage1 = 0;           ///< guided NN queries and their quantization
+  double vote1 = 0;            ///< stage-1 histograms, NMS and top-k
+  double stage2 = 0;           ///< candidate NN queries and the stage-2 vote
+  double free = 0;             ///< free-form NN queries
+  double backward_nn = 0;      ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|
+  double loss = 0;             ///< loss and gradient
+  double total = 0;            ///< the whole call
+  std::size_t nn_queries = 0;  ///< exact NN searches made (guided, stage 2, free form, backward)
 };
 
 }  // namespace rvloss
