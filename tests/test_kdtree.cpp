@@ -42,6 +42,14 @@ void check_against_brute(const Eigen::Matrix<S, Eigen::Dynamic, 3>& Q,
     REQUIRE(tree.nearest(q) == expect);
     const auto hint = static_cast<std::uint32_t>(rng.below(static_cast<int>(Q.rows())));
     REQUIRE(tree.nearest(q, hint) == expect);
+    // The position API gives the same answers.
+    const auto at = tree.position_of(expect);
+    REQUIRE(tree.index_at(at) == expect);
+    REQUIRE(tree.point_at(at) == tree.point(expect));
+    REQUIRE(tree.squared_distance_at(q.data(), at) == tree.squared_distance(q.data(), expect));
+    REQUIRE(tree.nearest_position(q) == at);
+    REQUIRE(tree.nearest_position(q, tree.position_of(hint)) == at);
+    REQUIRE(tree.nearest_position(q, at) == at);
   }
 }
 

@@ -19,7 +19,7 @@
 
 namespace rvloss {
 
-/// "No hint" in the per-point hint arrays of guided_motions() and runoff().
+/// "No hint" in the per-point hint arrays of runoff().
 constexpr std::uint32_t kNoHint = 0xffffffffu;
 
 /// Clusters of a source cloud with their voting parameters.
@@ -109,12 +109,11 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
 /// Stage-1 guided NN motions of every point, by position in `plan.clusters.order`:
 /// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion. Positions are visited in the order
 /// `visit` (a permutation of positions; null = ascending), each query seeded with the previous
-/// answer or, where `hints` (per row of P, indices into Q; kNoHint = none) has a closer one,
-/// with that. The answers do not depend on the order or the hints.
+/// answer.
 template <class Scalar, class CloudP, class CloudG>
 void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
                     int threads, std::vector<std::uint32_t>& nn, std::vector<Key>& keys,
-                    const std::uint32_t* visit = nullptr, const std::uint32_t* hints = nullptr) {
+                    const std::uint32_t* visit = nullptr) {
   const auto& order = plan.clusters.order;
   nn.resize(order.size());
   keys.resize(order.size());
@@ -124,12 +123,7 @@ void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, c
       const Eigen::Index i = order[pos];
       const Eigen::Matrix<Scalar, 3, 1> p = traits::point(P, i);
       const Eigen::Matrix<Scalar, 3, 1> q = p + traits::point(G, i);
-      std::uint32_t hint = slot == b ? kNoHint : nn[visit ? visit[slot - 1] : slot - 1];
-      if (hints && hints[i] != kNoHint &&
-          (hint == kNoHint ||
-           Q.squared_distance(q.data(), hints[i]) < Q.squared_distance(q.data(), hint)))
-        hint = hints[i];
-      nn[pos] = hint == kNoHint ? Q.nearest(q) : Q.nearest(q, hint);
+      nn[pos] = slot == b ? Q.nearest(q) : Q.nearest(q, nn[visit ? visit[slot - 1] : slot - 1]);
       keys[pos] = detail::motion_key(Q.point(nn[pos]), p, plan.params[plan.cluster_of[pos]].step);
     }
   });

@@ -71,21 +71,40 @@ class KdTree {
 
   /// Squared distance from `q` to point `i`, in the arithmetic the search uses.
   Scalar squared_distance(const Scalar* q, Index i) const {
-    const std::size_t p = inv_[i];
-    const Scalar dx = q[0] - xyz_[p], dy = q[1] - xyz_[stride_ + p],
-                 dz = q[2] - xyz_[2 * stride_ + p];
-    return dx * dx + dy * dy + dz * dz;
+    return squared_distance_at(q, inv_[i]);
   }
 
   /// Index of the nearest point to `q` (tree must not be empty).
-  Index nearest(const Vec3& q) const {
-    return search(q, 0, {std::numeric_limits<Scalar>::infinity(), 0}, true);
-  }
+  Index nearest(const Vec3& q) const { return perm_[nearest_position(q)]; }
 
   /// Same answer as `nearest(q)`; the search starts at the leaf of point `hint` (any valid
   /// index, ideally close to the answer), with the hint as the best point so far.
-  Index nearest(const Vec3& q, Index hint) const {
-    return search(q, home_[hint], {squared_distance(q.data(), hint), inv_[hint]}, false);
+  Index nearest(const Vec3& q, Index hint) const { return perm_[nearest_position(q, inv_[hint])]; }
+
+  /// Positions: the tree stores its points in leaf order, and hot loops that keep answers as
+  /// positions avoid the index lookups, which jump around in memory for unordered clouds.
+  /// Position of indexed point `i`.
+  Index position_of(Index i) const { return inv_[i]; }
+  /// Index of the point at position `pos`.
+  Index index_at(Index pos) const { return perm_[pos]; }
+  /// Coordinates of the point at position `pos`.
+  Vec3 point_at(Index pos) const {
+    return {xyz_[pos], xyz_[stride_ + pos], xyz_[2 * stride_ + pos]};
+  }
+  /// Squared distance from `q` to the point at position `pos`, as the search computes it.
+  Scalar squared_distance_at(const Scalar* q, Index pos) const {
+    const Scalar dx = q[0] - xyz_[pos], dy = q[1] - xyz_[stride_ + pos],
+                 dz = q[2] - xyz_[2 * stride_ + pos];
+    return dx * dx + dy * dy + dz * dz;
+  }
+  /// Position of the nearest point to `q`, i.e. `position_of(nearest(q))`.
+  Index nearest_position(const Vec3& q) const {
+    return search(q, 0, {std::numeric_limits<Scalar>::infinity(), 0}, true);
+  }
+  /// Same answer; the search starts at the leaf of position `hint`, the hint being the best
+  /// point so far.
+  Index nearest_position(const Vec3& q, Index hint) const {
+    return search(q, leaf_at_[hint], {squared_distance_at(q.data(), hint), hint}, false);
   }
 
   /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads, visiting
@@ -210,7 +229,7 @@ class KdTree {
     std::vector<Index>& slots = tree_->vAcc;
     perm_.assign(positions, std::numeric_limits<Index>::max());
     inv_.resize(n_);
-    home_.resize(n_);
+    leaf_at_.assign(positions, 0u);
     std::uint32_t next = 0;
     for (std::size_t i = 0; i < nodes_.size(); ++i) {
       Node& leaf = nodes_[i];
@@ -224,7 +243,7 @@ class KdTree {
         const std::uint32_t p = next + k;
         perm_[p] = original;
         inv_[original] = p;
-        home_[original] = static_cast<std::uint32_t>(i);
+        leaf_at_[p] = static_cast<std::uint32_t>(i);
         slots[leaf.a + k] = p;
         for (std::size_t a = 0; a < 3; ++a) {
           const Scalar v = xyz_[a * n_ + original];
@@ -309,7 +328,7 @@ class KdTree {
   /// Starts at leaf `start`, or with `descend` at the leaf of `q` below node `start`; then
   /// searches it and the siblings of its ancestors as the file comment describes (nearer child
   /// first, skipping boxes beyond the best ball), from `best`. Any start leaf gives the same
-  /// answer. Returns the original index.
+  /// answer. Returns the position.
   Index search(const Vec3& query, std::uint32_t start, Best best, bool descend,
                Pending* stack) const {
     const Scalar q[3] = {query[0], query[1], query[2]};
@@ -371,7 +390,7 @@ class KdTree {
         if (nodes[n].b >= 3) scan(nodes[n]);
       }
       for (;;) {
-        if (i == 0 || encloses(q, i, best.dist)) return perm[best.pos];
+        if (i == 0 || encloses(q, i, best.dist)) return best.pos;
         const std::uint32_t sibling = i ^ 1u;
         i = parent_[i];
         const Scalar d = box_distance(q, sibling);
@@ -400,11 +419,11 @@ class KdTree {
   };
 
   std::size_t n_;
-  std::size_t stride_;               ///< number of positions (padding included)
-  std::vector<Scalar> xyz_;          ///< x, then y, then z of the positions
-  std::vector<Index> perm_;          ///< position -> original index (padding: the maximum)
-  std::vector<Index> inv_;           ///< original index -> position
-  std::vector<std::uint32_t> home_;  ///< original index -> its leaf
+  std::size_t stride_;                  ///< number of positions (padding included)
+  std::vector<Scalar> xyz_;             ///< x, then y, then z of the positions
+  std::vector<Index> perm_;             ///< position -> original index (padding: the maximum)
+  std::vector<Index> inv_;              ///< original index -> position
+  std::vector<std::uint32_t> leaf_at_;  ///< position -> its leaf
   std::vector<Node> nodes_;
   std::vector<PairBox> pairs_;         ///< node boxes, two by two
   std::vector<Box> outer_;             ///< per node: every point outside it is on or beyond a face

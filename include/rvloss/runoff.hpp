@@ -73,8 +73,13 @@ inline std::vector<std::uint32_t> visit_order(const VotePlan& plan,
 /// visited cluster by cluster in the order of `spatial` (see visit_order()); `hints` (per row of
 /// P, indices into Q near P_i + G_i, kNoHint = none; empty = none) seed stage 1. The results
 /// depend on neither.
-/// Each NN query is seeded with a nearby answer: the previous point's in stage 1, the point's
-/// previous candidate's (or stage 1's) in stage 2, the closest stage-2 answer for the free form.
+///
+/// Every per-point array is kept in visiting order ("slots": cluster c owns the slots
+/// [offsets[c], offsets[c + 1])), the points are copied into that order once, and answers are
+/// tree positions, so the passes read memory in order. Each NN query is seeded with a nearby
+/// answer: the previous point's in stage 1 (or the hint, if closer), the closest of the point's
+/// previous candidate's, its stage-1 answer and the previous point's answer for the same
+/// candidate in stage 2, the closest stage-2 answer for the free form.
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
@@ -83,26 +88,45 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
   using Votes = typename Policy::votes_type;
   const ClusterIndex& ci = plan.clusters;
-  const std::size_t nc = ci.size();
+  const std::size_t nc = ci.size(), n_slots = ci.order.size();
   const int nt = resolve_threads(threads);
+  require(hints.empty() || hints.size() == n_slots, "hints", "has ", hints.size(),
+          " entries for a cloud of ", n_slots, " points");
 
+  // Stage 1: guided queries in slot order.
   auto t0 = std::chrono::steady_clock::now();
-  const std::vector<std::uint32_t> order = visit_order(plan, spatial);
-  std::vector<std::uint32_t> nn1;
-  std::vector<Key> keys1;
-  require(hints.empty() || hints.size() == ci.order.size(), "hints", "has ", hints.size(),
-          " entries for a cloud of ", ci.order.size(), " points");
-  guided_motions(P, Q, G, plan, nt, nn1, keys1, order.data(),
-                 hints.empty() ? nullptr : hints.data());
+  std::vector<std::uint32_t> row_of = visit_order(plan, spatial);  // slot -> row of P
+  for (std::uint32_t& slot_pos : row_of) slot_pos = static_cast<std::uint32_t>(ci.order[slot_pos]);
+  std::vector<Vec3> ps(n_slots);
+  std::vector<std::uint32_t> nn1(n_slots);
+  std::vector<Key> keys1(n_slots);
+  parallel_for(n_slots, nt, 512, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t slot = b; slot < e; ++slot) {
+      const auto i = static_cast<Eigen::Index>(row_of[slot]);
+      const Vec3 p = traits::point(P, i);
+      const Vec3 q = p + traits::point(G, i);
+      ps[slot] = p;
+      std::uint32_t hint = slot == b ? kNoHint : nn1[slot - 1];
+      if (!hints.empty() && hints[row_of[slot]] != kNoHint) {
+        const std::uint32_t h = Q.position_of(hints[row_of[slot]]);
+        if (hint == kNoHint ||
+            Q.squared_distance_at(q.data(), h) < Q.squared_distance_at(q.data(), hint))
+          hint = h;
+      }
+      nn1[slot] = hint == kNoHint ? Q.nearest_position(q) : Q.nearest_position(q, hint);
+      keys1[slot] = motion_key(Q.point_at(nn1[slot]), p, plan.params[plan.cluster_of[slot]].step);
+    }
+  });
   t.stage1 += seconds_since(t0);
 
+  // Slots hold the same clusters as positions, so the histograms see the same votes.
   t0 = std::chrono::steady_clock::now();
   const Candidates cand = select_candidates(plan, keys1, policy, nt);
   t.vote1 += seconds_since(t0);
 
   // Stage 2 queries, flat over all clusters so that large clusters spread over threads.
-  // Cluster c owns votes [block[c], block[c + 1]); vote idx * k_c + j of its block is point idx
-  // shifted by candidate j, and is seeded with the answer for the point's previous candidate.
+  // Cluster c owns votes [block[c], block[c + 1]); vote idx * k_c + j of its block is its
+  // slot idx shifted by candidate j.
   t0 = std::chrono::steady_clock::now();
   std::vector<std::size_t> block(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
@@ -131,26 +155,22 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
       const std::size_t idx = local / kc, step = local % kc;
       const std::size_t j = visit[cand.offsets[c] + step];
-      const std::uint32_t pos = order[ci.offsets[c] + idx];
-      const std::size_t row = block[c] + (pos - ci.offsets[c]) * kc;
-      const Vec3 p = traits::point(P, ci.order[pos]);
+      const std::size_t slot = ci.offsets[c] + idx, row = block[c] + idx * kc;
+      const Vec3& p = ps[slot];
       const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
       // Seeds: this point's previous candidate's answer (or its stage-1 answer) and the previous
       // point's answer for this candidate, whichever is closer.
       std::uint32_t hint =
-          step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[pos];
-      Scalar hint_d = Q.squared_distance(q.data(), hint);
+          step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[slot];
+      Scalar hint_d = Q.squared_distance_at(q.data(), hint);
       const auto consider = [&](std::uint32_t other) {
-        const Scalar d = Q.squared_distance(q.data(), other);
+        const Scalar d = Q.squared_distance_at(q.data(), other);
         if (d < hint_d) hint = other, hint_d = d;
       };
-      if (step > 0) consider(nn1[pos]);
-      if (idx > 0 && f >= b + kc) {
-        const std::uint32_t before = order[ci.offsets[c] + idx - 1];
-        consider(answers[block[c] + (before - ci.offsets[c]) * kc + j]);
-      }
-      answers[row + j] = Q.nearest(q, hint);
-      keys2[row + j] = motion_key(Q.point(answers[row + j]), p, plan.params[c].step);
+      if (step > 0) consider(nn1[slot]);
+      if (idx > 0 && f >= b + kc) consider(answers[row - kc + j]);
+      answers[row + j] = Q.nearest_position(q, hint);
+      keys2[row + j] = motion_key(Q.point_at(answers[row + j]), p, plan.params[c].step);
     }
   });
 
@@ -158,11 +178,10 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   // candidates, that candidate's answers are the free-form NNs; otherwise the closest answer
   // seeds the free-form query.
   std::vector<Key> rigid_key(nc);
-  std::vector<std::uint32_t> free_hint(ci.order.size());
+  std::vector<std::uint32_t> free_hint(n_slots);
   std::vector<std::uint8_t> reused(nc);
-  const auto n_points = static_cast<Eigen::Index>(ci.order.size());
-  rigid.resize(n_points, 3);
-  free.resize(n_points, 3);
+  rigid.resize(static_cast<Eigen::Index>(n_slots), 3);
+  free.resize(static_cast<Eigen::Index>(n_slots), 3);
   std::vector<Votes> votes(static_cast<std::size_t>(nt));
   parallel_for(nc, nt, 16, [&](std::size_t b, std::size_t e, int tid) {
     Votes& v = votes[static_cast<std::size_t>(tid)];
@@ -180,45 +199,43 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
         if (cand.bins[cand.offsets[c] + j].key == key) same = j;
       reused[c] = same < kc;
       for (std::size_t idx = 0; idx < n; ++idx) {
-        const std::uint32_t pos = ci.offsets[c] + static_cast<std::uint32_t>(idx);
-        const Eigen::Index i = ci.order[pos];
-        const Vec3 p = traits::point(P, i);
+        const std::size_t slot = ci.offsets[c] + idx, row = block[c] + idx * kc;
+        const Vec3& p = ps[slot];
         if (reused[c]) {
+          const auto i = static_cast<Eigen::Index>(row_of[slot]);
           rigid.row(i) = T.transpose();
-          free.row(i) = (Q.point(answers[block[c] + idx * kc + same]) - p).transpose();
+          free.row(i) = (Q.point_at(answers[row + same]) - p).transpose();
           continue;
         }
         const Vec3 q = p + T;
-        std::uint32_t best = nn1[pos];
-        Scalar best_d = Q.squared_distance(q.data(), best);
+        std::uint32_t best = nn1[slot];
+        Scalar best_d = Q.squared_distance_at(q.data(), best);
         for (std::size_t j = 0; j < kc; ++j) {
-          const std::uint32_t a = answers[block[c] + idx * kc + j];
-          const Scalar d = Q.squared_distance(q.data(), a);
-          if (d < best_d) best_d = d, best = a;
+          const Scalar d = Q.squared_distance_at(q.data(), answers[row + j]);
+          if (d < best_d) best_d = d, best = answers[row + j];
         }
-        free_hint[pos] = best;
+        free_hint[slot] = best;
       }
     }
   });
   t.stage2 += seconds_since(t0);
-  t.nn_queries += ci.order.size() + block[nc];
+  t.nn_queries += n_slots + block[nc];
   for (std::size_t c = 0; c < nc; ++c)
     if (!reused[c]) t.nn_queries += ci.cluster_size(c);
 
   t0 = std::chrono::steady_clock::now();
-  parallel_for(ci.order.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
+  parallel_for(n_slots, nt, 1024, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t slot = b; slot < e; ++slot) {
-      const std::uint32_t pos = order[slot];
-      const std::uint32_t c = plan.cluster_of[pos];
+      const std::uint32_t c = plan.cluster_of[slot];
       if (reused[c]) continue;
       const double step = plan.params[c].step;
       const Vec3 T(Scalar(key_x(rigid_key[c]) * step), Scalar(key_y(rigid_key[c]) * step),
                    Scalar(0));
-      const Eigen::Index i = ci.order[pos];
-      const Vec3 p = traits::point(P, i);
-      const std::uint32_t a = Q.nearest(Vec3(p + T), free_hint[pos]);
+      const Vec3& p = ps[slot];
+      const std::uint32_t a = Q.nearest_position(Vec3(p + T), free_hint[slot]);
+      const auto i = static_cast<Eigen::Index>(row_of[slot]);
       rigid.row(i) = T.transpose();
-      free.row(i) = (Q.point(a) - p).transpose();
+      free.row(i) = (Q.point_at(a) - p).transpose();
     }
   });
   t.free += seconds_since(t0);
