@@ -124,3 +124,17 @@ TEST_CASE(
   CHECK(rigid0.isApprox(expect.rigid, 1e-12));
   CHECK((free0 - expect.free).cwiseAbs().maxCoeff() < 1e-12);
 }
+
+TEST_CASE("refine: more than 256 candidates per cluster (large k) equal the oracle") {
+  // One diffuse cluster: its guided motions scatter over many bins, so it keeps hundreds of
+  // NMS peaks and k = 400 gives k_eff > 256.
+  const auto s = scenes::random_scene(41, 1, 1500, 0, 0.4);
+  rvloss::Options opt;
+  opt.k = 400;
+  const auto g = rvloss::grf(s.P0, s.P1, s.F0, s.c0, opt);
+  REQUIRE(g.second.offsets[1] > 256);
+  const auto r = rvloss::refine(s.P0, s.P1, s.F0, s.c0, opt);
+  const auto expect = oracle::runoff(s.P0, s.P1, s.F0, s.c0, opt.voting_step, opt.k);
+  CHECK(r.rigid.isApprox(expect.rigid, 1e-12));
+  CHECK((r.free - expect.free).cwiseAbs().maxCoeff() < 1e-12);
+}

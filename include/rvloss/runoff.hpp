@@ -137,11 +137,11 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   const std::unique_ptr<std::uint32_t[]> answers(new std::uint32_t[block[nc]]);
   // Each point visits its cluster's candidates in key order, so consecutive shifts are close
   // and each answer is a good seed for the next query.
-  std::vector<std::uint8_t> visit(cand.bins.size());
+  std::vector<std::uint32_t> visit(cand.bins.size());
   for (std::size_t c = 0; c < nc; ++c) {
     const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
-    for (std::uint32_t j = 0; j < kc; ++j) visit[o + j] = static_cast<std::uint8_t>(j);
-    std::sort(visit.begin() + o, visit.begin() + o + kc, [&](std::uint8_t a, std::uint8_t b) {
+    for (std::uint32_t j = 0; j < kc; ++j) visit[o + j] = j;
+    std::sort(visit.begin() + o, visit.begin() + o + kc, [&](std::uint32_t a, std::uint32_t b) {
       return cand.bins[o + a].key < cand.bins[o + b].key;
     });
   }

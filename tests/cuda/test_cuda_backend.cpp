@@ -311,6 +311,16 @@ TEST_CASE("cuda refine: equals the CPU backend") {
   }
 }
 
+TEST_CASE("cuda refine: more than 256 candidates per cluster equal the CPU backend") {
+  const FloatScene s = small_scene(41, 1, 1500, 0, 0.4);
+  rvloss::Options opt;
+  opt.k = 400;
+  const auto cpu = rvloss::refine(s.P0, s.P1, s.F0, s.c0, opt);
+  const auto dev = rvloss::cuda::refine(s.P0, s.P1, s.F0, s.c0, opt);
+  CHECK(cpu.rigid == dev.rigid);
+  CHECK(cpu.free == dev.free);
+}
+
 TEST_CASE("cuda compute: identical output on repeated runs, workspaces and thread counts") {
   const FloatScene s = lidar_scene(5000, 3);
   rvloss::Options opt;
