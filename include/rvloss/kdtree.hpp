@@ -36,13 +36,13 @@ class KdTree {
 
   /// Indexes the cloud `Q` (any type with `traits`); `Q` may be released afterwards.
   template <class Cloud>
-  explicit KdTree(const Cloud& Q, std::size_t leaf_size = 10)
+  explicit KdTree(const Cloud& Q, std::size_t leaf_size = 16)
       : KdTree(
             traits::size(Q), [&](Eigen::Index i) { return traits::point(Q, i); }, leaf_size) {}
 
   /// Indexes `n` points produced by `point(i)` (for derived clouds such as `P + F`).
   template <class PointFn>
-  KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 10)
+  KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 16)
       : n_(static_cast<std::size_t>(n)), stride_(n_), xyz_(3 * n_), adaptor_{xyz_.data(), n_} {
     // Padding leaves to even lengths takes up to twice as many positions as points.
     detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2, "cloud",
