@@ -28,6 +28,20 @@ struct Scene {
   Eigen::VectorXi c0, c1;
 };
 
+/// `n` random points in a 4 x 2 x 1.5 m box (P) and the same points moved by `t` (Q).
+struct Box {
+  Eigen::MatrixX3d P, Q;
+};
+inline Box translated_box(int n, std::uint64_t seed, const Eigen::RowVector3d& t) {
+  Rng rng(seed);
+  Box b;
+  b.P.resize(n, 3);
+  for (int i = 0; i < n; ++i)
+    b.P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
+  b.Q = b.P.rowwise() + t;
+  return b;
+}
+
 /// `objects` boxes of `per_object` points each (moving by up to 1 m) and `clutter` static
 /// unclustered points; P1 is sampled anew from the moved surfaces; F0 = gt + noise(sigma).
 inline Scene random_scene(std::uint64_t seed, int objects = 4, int per_object = 40,

@@ -302,12 +302,8 @@ TEST_CASE("compute: a NaN deep inside a large cloud is reported with its row") {
 TEST_CASE("compute: timings count every NN search") {
   // A box translated by a whole number of bins: one candidate, which wins stage 2, so the
   // free-form flow reuses its answers: L0 guided + L0 stage-2 searches.
-  scenes::Rng rng(3);
-  Eigen::MatrixX3d P(200, 3);
-  for (int i = 0; i < 200; ++i)
-    P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
   const Eigen::RowVector3d t(0.37, -0.52, 0);
-  const Eigen::MatrixX3d Q = P.rowwise() + t;
+  const auto [P, Q] = scenes::translated_box(200, 3, t);
   const Eigen::MatrixX3d F = Eigen::MatrixX3d::Zero(200, 3).rowwise() + t;
   rvloss::Options opt;
   opt.bidirectional = false;

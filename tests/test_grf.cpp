@@ -17,12 +17,8 @@ std::vector<oracle::BinIx> keys_of(const rvloss::Candidates& cand, std::size_t c
 }  // namespace
 
 TEST_CASE("grf: a translated box votes its translation as top candidate") {
-  scenes::Rng rng(1);
-  Eigen::MatrixX3d P(300, 3);
-  for (int i = 0; i < 300; ++i)
-    P.row(i) << rng.uniform(0, 4), rng.uniform(0, 2), rng.uniform(0, 1.5);
   const Eigen::RowVector3d t(0.37, -0.52, 0);
-  const Eigen::MatrixX3d Q = P.rowwise() + t;
+  const auto [P, Q] = scenes::translated_box(300, 1, t);
   const Eigen::MatrixX3d G =
       Eigen::MatrixX3d::Zero(300, 3).rowwise() + Eigen::RowVector3d(0.3, -0.5, 0.1);
   const auto [plan, cand] = rvloss::grf(P, Q, G, Eigen::VectorXi::Zero(300));
