@@ -34,7 +34,7 @@ const StageOneVotes& stage_one_votes() {
     const rvloss::KdTree<double> tree(p.P1);
     std::vector<std::uint32_t> nn;
     std::vector<rvloss::Key> keys;
-    rvloss::guided_motions(p.P0, tree, p.F0, plan, 1, nn, keys);
+    rvloss::guided_motions(p.P0, tree, p.F0, plan, 1, plan.clusters.order, nn, keys);
     StageOneVotes out;
     const auto& ci = plan.clusters;
     for (std::size_t c = 0; c < ci.size(); ++c)

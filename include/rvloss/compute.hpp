@@ -95,11 +95,11 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   // The backward NN comes first: its answers seed both stage-1 searches. The backward query
   // P1_j + F1_j = P1_j - F0[nn_j] lies within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j
   // with nn_j = i puts P1_j near the forward query P0_i + F0_i.
-  std::vector<std::uint32_t> nn, hints0;
+  std::vector<std::uint32_t> nn, hints0, order1;
   if (opt.bidirectional) {
     t0 = std::chrono::steady_clock::now();
     nn.resize(static_cast<std::size_t>(L1));
-    const std::vector<std::uint32_t> order1 = tree1->leaf_order();
+    order1 = tree1->leaf_order();
     warped->nearest_batch(
         nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
         nn.data(), nt, order1.data());
@@ -121,8 +121,7 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
 
   if (opt.bidirectional) {
-    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t,
-                   tree1->leaf_order(), nn);
+    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, order1, nn);
     t0 = std::chrono::steady_clock::now();
     Eigen::MatrixX3d grad1;
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);

@@ -19,7 +19,7 @@
 
 namespace rvloss {
 
-/// "No hint" in the per-point hint arrays of runoff().
+/// "No hint" in the per-point hint arrays of guided_motions() and runoff().
 constexpr std::uint32_t kNoHint = 0xffffffffu;
 
 /// Clusters of a source cloud with their voting parameters.
@@ -106,25 +106,36 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
   return plan;
 }
 
-/// Stage-1 guided NN motions of every point, by position in `plan.clusters.order`:
-/// `nn[pos]` indexes Q, `keys[pos]` is the quantized motion. Positions are visited in the order
-/// `visit` (a permutation of positions; null = ascending), each query seeded with the previous
-/// answer.
+/// Stage-1 guided NN motions M_i = NN(P_i + G_i, Q) - P_i of every point, by slot: slot s
+/// stands for row `rows[s]` of P, and each cluster's rows fill its slot range
+/// [offsets[c], offsets[c + 1]) (`plan.clusters.order` does, in index order; visit_order() in
+/// runoff.hpp gives a spatial one). Writes `nn[s]`, the tree position of the answer, and
+/// `keys[s]`, the quantized motion. Each query is seeded with the previous slot's answer, or
+/// with `hints[rows[s]]` (an index into Q; kNoHint = none; null = no hints) when that is closer.
+/// The answers depend on neither.
 template <class Scalar, class CloudP, class CloudG>
 void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
-                    int threads, std::vector<std::uint32_t>& nn, std::vector<Key>& keys,
-                    const std::uint32_t* visit = nullptr) {
-  const auto& order = plan.clusters.order;
-  nn.resize(order.size());
-  keys.resize(order.size());
-  parallel_for(order.size(), threads, 512, [&](std::size_t b, std::size_t e, int) {
+                    int threads, const std::vector<std::uint32_t>& rows,
+                    std::vector<std::uint32_t>& nn, std::vector<Key>& keys,
+                    const std::uint32_t* hints = nullptr) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  nn.resize(rows.size());
+  keys.resize(rows.size());
+  parallel_for(rows.size(), threads, 512, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t slot = b; slot < e; ++slot) {
-      const std::size_t pos = visit ? visit[slot] : slot;
-      const Eigen::Index i = order[pos];
-      const Eigen::Matrix<Scalar, 3, 1> p = traits::point(P, i);
-      const Eigen::Matrix<Scalar, 3, 1> q = p + traits::point(G, i);
-      nn[pos] = slot == b ? Q.nearest(q) : Q.nearest(q, nn[visit ? visit[slot - 1] : slot - 1]);
-      keys[pos] = detail::motion_key(Q.point(nn[pos]), p, plan.params[plan.cluster_of[pos]].step);
+      const std::uint32_t row = rows[slot];
+      const Vec3 p = traits::point(P, static_cast<Eigen::Index>(row));
+      const Vec3 q = p + traits::point(G, static_cast<Eigen::Index>(row));
+      std::uint32_t hint = slot == b ? kNoHint : nn[slot - 1];
+      if (hints && hints[row] != kNoHint) {
+        const std::uint32_t h = Q.position_of(hints[row]);
+        if (hint == kNoHint ||
+            Q.squared_distance_at(q.data(), h) < Q.squared_distance_at(q.data(), hint))
+          hint = h;
+      }
+      nn[slot] = hint == kNoHint ? Q.nearest_position(q) : Q.nearest_position(q, hint);
+      keys[slot] =
+          detail::motion_key(Q.point_at(nn[slot]), p, plan.params[plan.cluster_of[slot]].step);
     }
   });
 }
@@ -199,7 +210,7 @@ std::pair<VotePlan, Candidates> grf(const CloudP& P, const CloudQ& Q, const Clou
   const KdTree<Scalar> tree(Q);
   std::vector<std::uint32_t> nn;
   std::vector<Key> keys;
-  guided_motions(P, tree, G, plan, opt.num_threads, nn, keys);
+  guided_motions(P, tree, G, plan, opt.num_threads, plan.clusters.order, nn, keys);
   Candidates cand = select_candidates(plan, keys, policy, opt.num_threads);
   return {std::move(plan), std::move(cand)};
 }

@@ -93,30 +93,16 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   require(hints.empty() || hints.size() == n_slots, "hints", "has ", hints.size(),
           " entries for a cloud of ", n_slots, " points");
 
-  // Stage 1: guided queries in slot order.
+  // Stage 1: guided queries in slot order; the points are copied into that order once.
   auto t0 = std::chrono::steady_clock::now();
   std::vector<std::uint32_t> row_of = visit_order(plan, spatial);  // slot -> row of P
-  for (std::uint32_t& slot_pos : row_of) slot_pos = static_cast<std::uint32_t>(ci.order[slot_pos]);
+  for (std::uint32_t& r : row_of) r = ci.order[r];
+  std::vector<std::uint32_t> nn1;
+  std::vector<Key> keys1;
+  guided_motions(P, Q, G, plan, nt, row_of, nn1, keys1, hints.empty() ? nullptr : hints.data());
   std::vector<Vec3> ps(n_slots);
-  std::vector<std::uint32_t> nn1(n_slots);
-  std::vector<Key> keys1(n_slots);
-  parallel_for(n_slots, nt, 512, [&](std::size_t b, std::size_t e, int) {
-    for (std::size_t slot = b; slot < e; ++slot) {
-      const auto i = static_cast<Eigen::Index>(row_of[slot]);
-      const Vec3 p = traits::point(P, i);
-      const Vec3 q = p + traits::point(G, i);
-      ps[slot] = p;
-      std::uint32_t hint = slot == b ? kNoHint : nn1[slot - 1];
-      if (!hints.empty() && hints[row_of[slot]] != kNoHint) {
-        const std::uint32_t h = Q.position_of(hints[row_of[slot]]);
-        if (hint == kNoHint ||
-            Q.squared_distance_at(q.data(), h) < Q.squared_distance_at(q.data(), hint))
-          hint = h;
-      }
-      nn1[slot] = hint == kNoHint ? Q.nearest_position(q) : Q.nearest_position(q, hint);
-      keys1[slot] = motion_key(Q.point_at(nn1[slot]), p, plan.params[plan.cluster_of[slot]].step);
-    }
-  });
+  for (std::size_t slot = 0; slot < n_slots; ++slot)
+    ps[slot] = traits::point(P, static_cast<Eigen::Index>(row_of[slot]));
   t.stage1 += seconds_since(t0);
 
   // Slots hold the same clusters as positions, so the histograms see the same votes.
