@@ -110,9 +110,9 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   const Candidates cand = select_candidates(plan, keys1, policy, nt);
   t.vote1 += seconds_since(t0);
 
-  // Stage 2 queries, flat over all clusters so that large clusters spread over threads.
-  // Cluster c owns votes [block[c], block[c + 1]); vote idx * k_c + j of its block is its
-  // slot idx shifted by candidate j.
+  // Stage 2 queries, point by point over all clusters (chunks of about 2048 queries), so that
+  // large clusters spread over threads. Cluster c owns votes [block[c], block[c + 1]); vote idx *
+  // k_c + j of its block is its slot idx shifted by candidate j.
   t0 = std::chrono::steady_clock::now();
   std::vector<std::size_t> block(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
@@ -131,32 +131,31 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       return cand.bins[o + a].key < cand.bins[o + b].key;
     });
   }
-  parallel_for(block[nc], nt, 2048, [&](std::size_t b, std::size_t e, int) {
-    std::size_t c =
-        static_cast<std::size_t>(std::upper_bound(block.begin(), block.end(), b) - block.begin()) -
-        1;
-    for (std::size_t f = b; f < e; ++f) {
-      while (f >= block[c + 1]) ++c;
-      const std::size_t local = f - block[c];
-      const std::size_t kc = cand.offsets[c + 1] - cand.offsets[c];
-      const std::size_t idx = local / kc, step = local % kc;
-      const std::size_t j = visit[cand.offsets[c] + step];
-      const std::size_t slot = ci.offsets[c] + idx, row = block[c] + idx * kc;
+  const std::size_t grain =
+      std::max<std::size_t>(1, 2048 * n_slots / std::max<std::size_t>(block[nc], 1));
+  parallel_for(n_slots, nt, grain, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t slot = b; slot < e; ++slot) {
+      const std::uint32_t c = plan.cluster_of[slot];
+      const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
+      const std::size_t row = block[c] + (slot - ci.offsets[c]) * kc;
+      const bool prev_same = slot > b && plan.cluster_of[slot - 1] == c;
       const Vec3& p = ps[slot];
-      const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
-      // Seeds: this point's previous candidate's answer (or its stage-1 answer) and the previous
-      // point's answer for this candidate, whichever is closer.
-      std::uint32_t hint =
-          step > 0 && f > b ? answers[row + visit[cand.offsets[c] + step - 1]] : nn1[slot];
-      Scalar hint_d = Q.squared_distance_at(q.data(), hint);
-      const auto consider = [&](std::uint32_t other) {
-        const Scalar d = Q.squared_distance_at(q.data(), other);
-        if (d < hint_d) hint = other, hint_d = d;
-      };
-      if (step > 0) consider(nn1[slot]);
-      if (idx > 0 && f >= b + kc) consider(answers[row - kc + j]);
-      answers[row + j] = Q.nearest_position(q, hint);
-      keys2[row + j] = motion_key(Q.point_at(answers[row + j]), p, plan.params[c].step);
+      for (std::uint32_t step = 0; step < kc; ++step) {
+        const std::uint32_t j = visit[o + step];
+        const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
+        // Seeds: this point's previous candidate's answer (or its stage-1 answer) and the
+        // previous point's answer for this candidate, whichever is closer.
+        std::uint32_t hint = step > 0 ? answers[row + visit[o + step - 1]] : nn1[slot];
+        Scalar hint_d = Q.squared_distance_at(q.data(), hint);
+        const auto consider = [&](std::uint32_t other) {
+          const Scalar d = Q.squared_distance_at(q.data(), other);
+          if (d < hint_d) hint = other, hint_d = d;
+        };
+        if (step > 0) consider(nn1[slot]);
+        if (prev_same) consider(answers[row - kc + j]);
+        answers[row + j] = Q.nearest_position(q, hint);
+        keys2[row + j] = motion_key(Q.point_at(answers[row + j]), p, plan.params[c].step);
+      }
     }
   });
 
