@@ -62,6 +62,50 @@ TEST_CASE("kdtree: nearest equals brute force on random clouds (float and double
                              random_cloud<float>(500, 12, 0, 4));
 }
 
+TEST_CASE("kdtree: a rebuilt or cleared tree answers like a new one") {
+  // Larger, smaller, empty and again larger clouds through one tree, keeping its build buffers
+  // or not, and after clear().
+  rvloss::KdTree<double> tree;
+  CHECK(tree.empty());
+  const auto queries = random_cloud<double>(300, 12, 0, 21);
+  const auto check = [&](const Eigen::MatrixX3d& Q) {
+    REQUIRE(tree.size() == Q.rows());
+    const rvloss::KdTree<double> fresh(Q);
+    CHECK(tree.leaf_order() == fresh.leaf_order());
+    scenes::Rng rng(7);
+    for (Eigen::Index i = 0; i < queries.rows(); ++i) {
+      const Eigen::Vector3d q = queries.row(i).transpose();
+      const auto expect = brute_nearest(Q, q);
+      REQUIRE(tree.nearest(q) == expect);
+      REQUIRE(tree.nearest(q, static_cast<std::uint32_t>(rng.below(static_cast<int>(Q.rows())))) ==
+              expect);
+      REQUIRE(tree.point(expect) == Eigen::Vector3d(Q.row(expect).transpose()));
+      std::uint32_t idx[5];
+      double dist[5];
+      const std::size_t k = tree.knn(q, 5, idx, dist);
+      REQUIRE(k == std::min<std::size_t>(5, static_cast<std::size_t>(Q.rows())));
+      CHECK(dist[0] == doctest::Approx((Q.row(expect).transpose() - q).squaredNorm()));
+    }
+  };
+  int seed = 30;
+  for (const int n : {3000, 500, 1, 4000, 20}) {
+    const Eigen::MatrixX3d Q = random_cloud<double>(n, 10, 0, static_cast<std::uint64_t>(++seed));
+    tree.rebuild(Q, n % 2 == 0);
+    check(Q);
+  }
+  tree.rebuild(Eigen::MatrixX3d(0, 3));
+  CHECK(tree.empty());
+  CHECK(tree.leaf_order().empty());
+  const Eigen::MatrixX3d A = random_cloud<double>(800, 10, 0, 40);
+  tree.rebuild(
+      A.rows(), [&](Eigen::Index i) { return Eigen::Vector3d(A.row(i).transpose()); }, false);
+  check(A);
+  tree.clear();
+  CHECK(tree.empty());
+  tree.rebuild(A);
+  check(A);
+}
+
 TEST_CASE("kdtree: 1e5-metre coordinates") {
   check_against_brute<double>(random_cloud<double>(2000, 30, 1e5, 5),
                               random_cloud<double>(300, 30, 1e5, 6));

@@ -34,6 +34,9 @@ class KdTree {
   using Index = std::uint32_t;
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
 
+  /// An empty tree, for rebuild().
+  KdTree() : KdTree(0, [](Eigen::Index) { return Vec3(); }) {}
+
   /// Indexes the cloud `Q` (any type with `traits`); `Q` may be released afterwards.
   template <class Cloud>
   explicit KdTree(const Cloud& Q, std::size_t leaf_size = 16)
@@ -42,18 +45,53 @@ class KdTree {
 
   /// Indexes `n` points produced by `point(i)` (for derived clouds such as `P + F`).
   template <class PointFn>
-  KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 16)
-      : n_(static_cast<std::size_t>(n)), stride_(n_), xyz_(3 * n_), adaptor_{xyz_.data(), n_} {
+  KdTree(Eigen::Index n, PointFn&& point, std::size_t leaf_size = 16) : leaf_size_(leaf_size) {
+    rebuild(n, std::forward<PointFn>(point), false);
+  }
+
+  /// Indexes the cloud `Q` instead, reusing this tree's storage: rebuilt for clouds no larger
+  /// than before, a tree allocates (almost) nothing. Same answers as a new tree over `Q`.
+  /// Without `keep_build_storage` the buffers only a build uses (a copy of the points in input
+  /// order, about a third of the tree's memory) are freed as soon as they are done with.
+  template <class Cloud>
+  void rebuild(const Cloud& Q, bool keep_build_storage = true) {
+    rebuild(
+        traits::size(Q), [&](Eigen::Index i) { return traits::point(Q, i); }, keep_build_storage);
+  }
+
+  /// Empties the tree and frees its storage.
+  void clear() {
+    n_ = stride_ = depth_ = 0;
+    for (auto* v : {&xyz_, &input_}) std::vector<Scalar>().swap(*v);
+    for (auto* v : {&perm_, &inv_, &leaf_at_, &parent_}) std::vector<Index>().swap(*v);
+    std::vector<Node>().swap(nodes_);
+    std::vector<PairBox>().swap(pairs_);
+    std::vector<Box>().swap(outer_);
+    std::vector<Box>().swap(boxes_);
+    adaptor_ = {nullptr, 0};
+    tree_.reset();
+  }
+
+  /// Indexes `n` points produced by `point(i)` instead, reusing this tree's storage.
+  template <class PointFn>
+  void rebuild(Eigen::Index n, PointFn&& point, bool keep_build_storage = true) {
     // Padding leaves to even lengths takes up to twice as many positions as points.
-    detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2, "cloud",
-                    "too many points for a 32-bit index: ", n);
+    detail::require(n >= 0 && static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2,
+                    "cloud", "too many points for a 32-bit index: ", n);
+    n_ = static_cast<std::size_t>(n);
+    input_.resize(3 * n_);
     for (std::size_t i = 0; i < n_; ++i) {
       const Vec3 p = point(static_cast<Eigen::Index>(i)).template cast<Scalar>();
-      for (std::size_t a = 0; a < 3; ++a) xyz_[a * n_ + i] = p[static_cast<Eigen::Index>(a)];
+      for (std::size_t a = 0; a < 3; ++a) input_[a * n_ + i] = p[static_cast<Eigen::Index>(a)];
     }
-    tree_ =
-        std::make_unique<Tree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(leaf_size));
-    if (n_ > 0) build();
+    adaptor_ = {input_.data(), n_};
+    if (!tree_)
+      tree_ = std::make_unique<Tree>(
+          3, adaptor_,
+          nanoflann::KDTreeSingleIndexAdaptorParams(
+              leaf_size_, nanoflann::KDTreeSingleIndexAdaptorFlags::SkipInitialBuildIndex));
+    tree_->buildIndex();
+    build(keep_build_storage);
   }
 
   KdTree(const KdTree&) = delete;
@@ -126,10 +164,15 @@ class KdTree {
   /// [0, size()).
   std::vector<Index> leaf_order() const {
     std::vector<Index> order;
+    leaf_order(order);
+    return order;
+  }
+  /// The same into `order` (resized to size()).
+  void leaf_order(std::vector<Index>& order) const {
+    order.clear();
     order.reserve(n_);
     for (const Index i : perm_)
       if (i != std::numeric_limits<Index>::max()) order.push_back(i);
-    return order;
   }
 
   /// The `k` nearest points to `q`, closest first: writes min(k, size()) indices and squared
@@ -193,8 +236,22 @@ class KdTree {
 
   /// Copies nanoflann's tree into `nodes_` and stores the points in leaf order: each leaf gets
   /// an even run of positions, sorted by index and padded with a NaN point that never matches.
-  void build() {
+  void build(bool keep) {
     const Scalar inf = std::numeric_limits<Scalar>::infinity();
+    depth_ = 0;
+    nodes_.clear();
+    parent_.clear();
+    if (n_ == 0) {
+      xyz_.clear();
+      perm_.clear();
+      inv_.clear();
+      leaf_at_.clear();
+      pairs_.clear();
+      outer_.clear();
+      stride_ = 0;
+      adaptor_ = {xyz_.data(), 0};
+      return;
+    }
     struct Item {
       NodePtr node;
       std::uint32_t self, depth;
@@ -224,8 +281,9 @@ class KdTree {
       todo.push_back({it.node->child1, c, it.depth + 1u});
     }
 
-    std::vector<Scalar> xyz(3 * positions, std::numeric_limits<Scalar>::quiet_NaN());
-    std::vector<Box> boxes(nodes_.size());
+    xyz_.assign(3 * positions, std::numeric_limits<Scalar>::quiet_NaN());
+    std::vector<Box>& boxes = boxes_;
+    boxes.resize(nodes_.size());
     std::vector<Index>& slots = tree_->vAcc;
     perm_.assign(positions, std::numeric_limits<Index>::max());
     inv_.resize(n_);
@@ -246,8 +304,8 @@ class KdTree {
         leaf_at_[p] = static_cast<std::uint32_t>(i);
         slots[leaf.a + k] = p;
         for (std::size_t a = 0; a < 3; ++a) {
-          const Scalar v = xyz_[a * n_ + original];
-          xyz[a * positions + p] = v;
+          const Scalar v = input_[a * n_ + original];
+          xyz_[a * positions + p] = v;
           box.lo[a] = std::min(box.lo[a], v);
           box.hi[a] = std::max(box.hi[a], v);
         }
@@ -256,9 +314,9 @@ class KdTree {
       leaf.b = 3 + (count + 1) / 2 * 2;
       next += leaf.b - 3;
     }
-    xyz_.swap(xyz);
     stride_ = positions;
     adaptor_ = {xyz_.data(), stride_};
+    if (!keep) std::vector<Scalar>().swap(input_);
 
     for (std::size_t i = nodes_.size(); i-- > 0;) {
       const Node& nd = nodes_[i];
@@ -286,6 +344,7 @@ class KdTree {
       outer_[c].hi[d] = std::min(outer_[i].hi[d], boxes[c + 1].lo[d]);
       outer_[c + 1].lo[d] = std::max(outer_[i].lo[d], boxes[c].hi[d]);
     }
+    if (!keep) std::vector<Box>().swap(boxes_);
   }
 
   static Scalar min(Scalar a, Scalar b) { return b < a ? b : a; }
@@ -418,9 +477,12 @@ class KdTree {
     Scalar worstDist() const { return worst; }
   };
 
-  std::size_t n_;
-  std::size_t stride_;                  ///< number of positions (padding included)
+  std::size_t leaf_size_ = 16;
+  std::size_t n_ = 0;
+  std::size_t stride_ = 0;              ///< number of positions (padding included)
   std::vector<Scalar> xyz_;             ///< x, then y, then z of the positions
+  std::vector<Scalar> input_;           ///< the same in input order, while nanoflann builds
+  std::vector<Box> boxes_;              ///< node boxes, while the flat tree is built
   std::vector<Index> perm_;             ///< position -> original index (padding: the maximum)
   std::vector<Index> inv_;              ///< original index -> position
   std::vector<std::uint32_t> leaf_at_;  ///< position -> its leaf
@@ -429,7 +491,7 @@ class KdTree {
   std::vector<Box> outer_;             ///< per node: every point outside it is on or beyond a face
   std::vector<std::uint32_t> parent_;  ///< per node (the root's is itself)
   std::size_t depth_ = 0;              ///< depth of the deepest leaf (the root has depth 0)
-  Adaptor adaptor_;
+  Adaptor adaptor_{nullptr, 0};
   std::unique_ptr<Tree> tree_;
 };
 
