@@ -103,13 +103,14 @@ TEST_CASE(
   const std::vector<std::vector<std::uint32_t>> hints{
       {}, std::vector<std::uint32_t>(n0, rvloss::kNoHint), random, far, exact};
   rvloss::Points<double> rigid0, free0;
+  rvloss::detail::RunoffStorage<double> storage;  // reused by every call
   for (std::size_t k = 0; k < orders.size(); ++k) {
     for (const int threads : {1, 2}) {
       for (std::size_t h = 0; h < hints.size(); ++h) {
         rvloss::Points<double> rigid, free;
         rvloss::Timings t;
         rvloss::detail::runoff(s.P0, tree, s.F0, plan, rvloss::DefaultPolicy{}, threads, rigid,
-                               free, t, orders[k], hints[h]);
+                               free, t, orders[k], hints[h], storage);
         if (k == 0 && threads == 1 && h == 0) {
           rigid0 = rigid;
           free0 = free;

@@ -35,35 +35,46 @@ struct Result {
   Timings timings;
 };
 
-/// RVLoss of the predicted flow `F0` (#P0 by 3) of source `P0` (#P0 by 3) towards target `P1`
-/// (#P1 by 3), with cluster labels `c0` (#P0) and `c1` (#P1), < 0 = singleton.
-/// Clouds are any type with `traits` (Eigen N x 3 float or double, any storage order, Map,
-/// Ref, std::vector of 3-vectors). Throws rvloss::invalid_argument on bad input.
-template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
-Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
-                                          const Eigen::Ref<const Eigen::VectorXi>& c0,
-                                          const Eigen::Ref<const Eigen::VectorXi>& c1,
-                                          const Options& opt = {}, const Policy& policy = {}) {
-  using Scalar = traits::scalar_t<CloudP0>;
-  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
-  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
-                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
-                "rvloss::compute: P0, P1 and F0 must have the same scalar type");
-  const auto start = std::chrono::steady_clock::now();
-  detail::check_options(opt);
-  detail::check_source(P0, "P0", F0, "F0", c0, "c0");
-  detail::require(traits::size(P1) > 0, "P1", "is empty");
-  detail::check_cloud(P1, "P1");
-  detail::require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
-                  traits::size(P1), " rows");
+namespace detail {
 
-  Result<Scalar> r;
+/// Everything a compute() call allocates besides its inputs: kept by a Workspace across calls.
+template <class Scalar>
+struct ComputeStorage {
+  KdTree<Scalar> tree1, warped, tree0;
+  RunoffStorage<Scalar> runoff;
+  std::vector<std::uint32_t> order0, order1, nn, hints0;
+  Eigen::MatrixX3d grad, grad1;
+  Result<Scalar> result;
+};
+
+/// compute() into `s.result`. With `keep` the trees keep their build buffers for the next call.
+template <class Scalar, class CloudP0, class CloudP1, class CloudF0, class Policy>
+void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const CloudP1& P1,
+                  const CloudF0& F0, const Eigen::Ref<const Eigen::VectorXi>& c0,
+                  const Eigen::Ref<const Eigen::VectorXi>& c1, const Options& opt,
+                  const Policy& policy) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP0>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
+                "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
+  const auto start = std::chrono::steady_clock::now();
+  check_options(opt);
+  check_source(P0, "P0", F0, "F0", c0, "c0");
+  require(traits::size(P1) > 0, "P1", "is empty");
+  check_cloud(P1, "P1");
+  require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
+          traits::size(P1), " rows");
+
+  Result<Scalar>& r = s.result;
+  r.loss = 0;
+  r.timings = {};
   Timings& t = r.timings;
   const Eigen::Index L0 = traits::size(P0), L1 = traits::size(P1);
   const int nt = resolve_threads(opt.num_threads);
 
   // |P1 - P0| bounds every motion of both directions; the plans check it against each step.
-  const double bound = detail::motion_bound(P0, P1);
+  const double bound = motion_bound(P0, P1);
   VotePlan plan0, plan1;
   parallel_for(opt.bidirectional ? 2 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t side = b; side < e; ++side) {
@@ -74,65 +85,120 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
 
   // The trees over P1, and for the backward direction over P0 + F0 and P0, built concurrently.
   auto t0 = std::chrono::steady_clock::now();
-  std::unique_ptr<const KdTree<Scalar>> tree1, warped, tree0;
   parallel_for(opt.bidirectional ? 3 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t which = b; which < e; ++which) {
-      if (which == 0) tree1 = std::make_unique<const KdTree<Scalar>>(P1);
+      KdTree<Scalar>& tree = which == 0 ? s.tree1 : which == 1 ? s.warped : s.tree0;
+      if (which == 0) tree.rebuild(P1, keep);
       if (which == 1)
-        warped = std::make_unique<const KdTree<Scalar>>(L0, [&](Eigen::Index i) -> Vec3 {
-          return traits::point(P0, i) + traits::point(F0, i);
-        });
-      if (which == 2) tree0 = std::make_unique<const KdTree<Scalar>>(P0);
+        tree.rebuild(
+            L0, [&](Eigen::Index i) -> Vec3 { return traits::point(P0, i) + traits::point(F0, i); },
+            keep);
+      if (which == 2) tree.rebuild(P0, keep);
     }
   });
-  t.trees += detail::seconds_since(t0);
+  t.trees += seconds_since(t0);
 
   // Queries go in the trees' leaf orders of their source clouds, so that consecutive queries
   // are close and each answer seeds the next search well.
-  const std::vector<std::uint32_t> order0 =
-      opt.bidirectional ? tree0->leaf_order() : spatial_order(P0);
+  if (opt.bidirectional)
+    s.tree0.leaf_order(s.order0);
+  else
+    s.order0 = spatial_order(P0);
 
   // The backward NN comes first: its answers seed both stage-1 searches. The backward query
   // P1_j + F1_j = P1_j - F0[nn_j] lies within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j
   // with nn_j = i puts P1_j near the forward query P0_i + F0_i.
-  std::vector<std::uint32_t> nn, hints0, order1;
+  s.hints0.clear();
   if (opt.bidirectional) {
     t0 = std::chrono::steady_clock::now();
+    std::vector<std::uint32_t>& nn = s.nn;
     nn.resize(static_cast<std::size_t>(L1));
-    order1 = tree1->leaf_order();
-    warped->nearest_batch(
+    s.tree1.leaf_order(s.order1);
+    s.warped.nearest_batch(
         nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
-        nn.data(), nt, order1.data());
+        nn.data(), nt, s.order1.data());
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
-    hints0.assign(static_cast<std::size_t>(L0), kNoHint);
+    s.hints0.assign(static_cast<std::size_t>(L0), kNoHint);
     for (Eigen::Index j = 0; j < L1; ++j) {
       const std::uint32_t i = nn[static_cast<std::size_t>(j)];
       r.nn[j] = static_cast<int>(i);
       r.flow1.row(j) = -traits::point(F0, r.nn[j]).transpose();
-      if (hints0[i] == kNoHint) hints0[i] = static_cast<std::uint32_t>(j);
+      if (s.hints0[i] == kNoHint) s.hints0[i] = static_cast<std::uint32_t>(j);
     }
-    t.backward_nn += detail::seconds_since(t0);
+    if (!keep) s.warped.clear();  // its memory serves the rest of the call
+    t.backward_nn += seconds_since(t0);
     t.nn_queries += nn.size();
+  } else {
+    r.nn.resize(0);
+    r.flow1.resize(0, 3);
+    r.rigid1.resize(0, 3);
+    r.free1.resize(0, 3);
   }
 
-  detail::runoff(P0, *tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, order0, hints0);
-  Eigen::MatrixX3d grad;
-  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &grad);
+  runoff(P0, s.tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, s.order0, s.hints0, s.runoff);
+  if (!keep) {
+    s.runoff = RunoffStorage<Scalar>();
+    s.tree1.clear();
+  }
+  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad);
 
   if (opt.bidirectional) {
-    detail::runoff(P1, *tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, order1, nn);
+    runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff);
     t0 = std::chrono::steady_clock::now();
-    Eigen::MatrixX3d grad1;
-    loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &grad1);
+    loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1);
     // F1_j = -F0[nn_j]: the backward gradient flows to F0 with a minus sign.
-    for (Eigen::Index j = 0; j < L1; ++j) grad.row(r.nn[j]) -= grad1.row(j);
-    t.loss += detail::seconds_since(t0);
+    for (Eigen::Index j = 0; j < L1; ++j) s.grad.row(r.nn[j]) -= s.grad1.row(j);
+    t.loss += seconds_since(t0);
   }
   r.loss = static_cast<Scalar>(loss);
-  r.grad = grad.cast<Scalar>();
-  t.total = detail::seconds_since(start);
-  return r;
+  r.grad = s.grad.template cast<Scalar>();
+  t.total = seconds_since(start);
 }
+
+}  // namespace detail
+
+/// RVLoss of the predicted flow `F0` (#P0 by 3) of source `P0` (#P0 by 3) towards target `P1`
+/// (#P1 by 3), with cluster labels `c0` (#P0) and `c1` (#P1), < 0 = singleton.
+/// Clouds are any type with `traits` (Eigen N x 3 float or double, any storage order, Map,
+/// Ref, std::vector of 3-vectors). Throws rvloss::invalid_argument on bad input.
+template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
+Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
+                                          const Eigen::Ref<const Eigen::VectorXi>& c0,
+                                          const Eigen::Ref<const Eigen::VectorXi>& c1,
+                                          const Options& opt = {}, const Policy& policy = {}) {
+  detail::ComputeStorage<traits::scalar_t<CloudP0>> s;
+  detail::compute_into(s, false, P0, P1, F0, c0, c1, opt, policy);
+  return std::move(s.result);
+}
+
+/// Storage for repeated compute() calls (one per training loop and thread): the KD-trees, the
+/// per-point and per-vote arrays and the result are kept from call to call, so that calls on
+/// clouds no larger than before allocate (almost) nothing. Results are those of compute(). Not
+/// for concurrent calls; about 0.5 KiB per point of the largest pair stays allocated.
+///
+///   rvloss::Workspace<float> ws;
+///   for (...) { const auto& r = ws.compute(P0, P1, F0, c0, c1, opt); ... }
+template <class Scalar>
+class Workspace {
+ public:
+  Workspace() = default;
+  Workspace(const Workspace&) = delete;
+  Workspace& operator=(const Workspace&) = delete;
+
+  /// compute() of the same arguments (clouds of scalar type `Scalar`). The result stays valid
+  /// until the next call (after a throwing call its contents are unspecified).
+  template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
+  const Result<Scalar>& compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
+                                const Eigen::Ref<const Eigen::VectorXi>& c0,
+                                const Eigen::Ref<const Eigen::VectorXi>& c1,
+                                const Options& opt = {}, const Policy& policy = {}) {
+    detail::compute_into(storage_, true, P0, P1, F0, c0, c1, opt, policy);
+    return storage_.result;
+  }
+
+ private:
+  detail::ComputeStorage<Scalar> storage_;
+};
 
 }  // namespace rvloss

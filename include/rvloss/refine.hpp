@@ -46,8 +46,9 @@ RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1&
   auto t0 = std::chrono::steady_clock::now();
   const KdTree<Scalar> tree1(P1);
   r.timings.trees += detail::seconds_since(t0);
+  detail::RunoffStorage<Scalar> storage;
   detail::runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
-                 spatial_order(P0));
+                 spatial_order(P0), {}, storage);
   r.timings.total = detail::seconds_since(start);
   return r;
 }

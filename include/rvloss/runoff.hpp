@@ -47,26 +47,78 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
 }
 
 /// Positions of `plan` cluster by cluster, each cluster's in the order of `spatial` (the rows of
-/// P in a spatially coherent order, e.g. KdTree::leaf_order(); empty = index order).
-inline std::vector<std::uint32_t> visit_order(const VotePlan& plan,
-                                              const std::vector<std::uint32_t>& spatial) {
+/// P in a spatially coherent order, e.g. KdTree::leaf_order(); empty = index order), into
+/// `visit`; `pos_of` and `cursor` are scratch.
+inline void visit_order(const VotePlan& plan, const std::vector<std::uint32_t>& spatial,
+                        std::vector<std::uint32_t>& visit, std::vector<std::uint32_t>& pos_of,
+                        std::vector<std::uint32_t>& cursor) {
   const ClusterIndex& ci = plan.clusters;
-  std::vector<std::uint32_t> visit(ci.order.size());
+  visit.resize(ci.order.size());
   if (spatial.empty()) {
     for (std::uint32_t pos = 0; pos < visit.size(); ++pos) visit[pos] = pos;
-    return visit;
+    return;
   }
   require(spatial.size() == visit.size(), "spatial", "has ", spatial.size(),
           " entries for a cloud of ", visit.size(), " points");
-  std::vector<std::uint32_t> pos_of(ci.order.size());
+  pos_of.resize(ci.order.size());
   for (std::uint32_t pos = 0; pos < pos_of.size(); ++pos) pos_of[ci.order[pos]] = pos;
-  std::vector<std::uint32_t> cursor(ci.offsets.begin(), ci.offsets.end() - 1);
+  cursor.assign(ci.offsets.begin(), ci.offsets.end() - 1);
   for (const std::uint32_t i : spatial) {
     const std::uint32_t pos = pos_of[i];
     visit[cursor[plan.cluster_of[pos]]++] = pos;
   }
-  return visit;
 }
+
+/// An array of `T` that keeps its storage across calls and leaves new elements uninitialised.
+template <class T>
+class Scratch {
+ public:
+  /// Storage for `n` elements (contents unspecified).
+  T* get(std::size_t n) {
+    if (n > size_) {
+      data_.reset(new T[n]);
+      size_ = n;
+    }
+    return data_.get();
+  }
+
+ private:
+  std::unique_ptr<T[]> data_;
+  std::size_t size_ = 0;
+};
+
+/// One object of any default-constructible type, kept across calls (for the policy's vote
+/// containers, whose type the storage does not know in advance).
+class AnySlot {
+ public:
+  template <class T>
+  T& get() {
+    static const char tag = 0;
+    if (tag_ != &tag) {
+      object_ = Holder(new T(), [](void* p) { delete static_cast<T*>(p); });
+      tag_ = &tag;
+    }
+    return *static_cast<T*>(object_.get());
+  }
+
+ private:
+  using Holder = std::unique_ptr<void, void (*)(void*)>;
+  Holder object_{nullptr, [](void*) {}};
+  const void* tag_ = nullptr;
+};
+
+/// Storage of a runoff vote, reusable by the next one (Workspace keeps one across calls).
+template <class Scalar>
+struct RunoffStorage {
+  std::vector<std::uint32_t> row_of, pos_of, cursor, nn1, visit, free_hint;
+  std::vector<Key> keys1, rigid_key;
+  std::vector<Eigen::Matrix<Scalar, 3, 1>> ps;
+  std::vector<std::size_t> block;
+  std::vector<std::uint8_t> reused;
+  Scratch<Key> keys2;
+  Scratch<std::uint32_t> answers;
+  AnySlot votes;  ///< std::vector<Policy::votes_type>, one per thread
+};
 
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
 /// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`. Points are
@@ -83,8 +135,8 @@ inline std::vector<std::uint32_t> visit_order(const VotePlan& plan,
 template <class Scalar, class CloudP, class CloudG, class Policy>
 void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
             const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
-            Timings& t, const std::vector<std::uint32_t>& spatial = {},
-            const std::vector<std::uint32_t>& hints = {}) {
+            Timings& t, const std::vector<std::uint32_t>& spatial,
+            const std::vector<std::uint32_t>& hints, RunoffStorage<Scalar>& s) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
   using Votes = typename Policy::votes_type;
   const ClusterIndex& ci = plan.clusters;
@@ -95,35 +147,38 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
 
   // Stage 1: guided queries in slot order; the points are copied into that order once.
   auto t0 = std::chrono::steady_clock::now();
-  std::vector<std::uint32_t> row_of = visit_order(plan, spatial);  // slot -> row of P
+  std::vector<std::uint32_t>& row_of = s.row_of;  // slot -> row of P
+  visit_order(plan, spatial, row_of, s.pos_of, s.cursor);
   for (std::uint32_t& r : row_of) r = ci.order[r];
-  std::vector<std::uint32_t> nn1;
-  std::vector<Key> keys1;
-  guided_motions(P, Q, G, plan, nt, row_of, nn1, keys1, hints.empty() ? nullptr : hints.data());
-  std::vector<Vec3> ps(n_slots);
+  std::vector<std::uint32_t>& nn1 = s.nn1;
+  guided_motions(P, Q, G, plan, nt, row_of, nn1, s.keys1, hints.empty() ? nullptr : hints.data());
+  std::vector<Vec3>& ps = s.ps;
+  ps.resize(n_slots);
   for (std::size_t slot = 0; slot < n_slots; ++slot)
     ps[slot] = traits::point(P, static_cast<Eigen::Index>(row_of[slot]));
   t.stage1 += seconds_since(t0);
 
   // Slots hold the same clusters as positions, so the histograms see the same votes.
   t0 = std::chrono::steady_clock::now();
-  const Candidates cand = select_candidates(plan, keys1, policy, nt);
+  const Candidates cand = select_candidates(plan, s.keys1, policy, nt);
   t.vote1 += seconds_since(t0);
 
   // Stage 2 queries, point by point over all clusters (chunks of about 2048 queries), so that
   // large clusters spread over threads. Cluster c owns votes [block[c], block[c + 1]); vote idx *
   // k_c + j of its block is its slot idx shifted by candidate j.
   t0 = std::chrono::steady_clock::now();
-  std::vector<std::size_t> block(nc + 1, 0);
+  std::vector<std::size_t>& block = s.block;
+  block.assign(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
     block[c + 1] =
         block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
   // Every entry is written below, so the buffers are left uninitialised.
-  const std::unique_ptr<Key[]> keys2(new Key[block[nc]]);
-  const std::unique_ptr<std::uint32_t[]> answers(new std::uint32_t[block[nc]]);
+  Key* const keys2 = s.keys2.get(block[nc]);
+  std::uint32_t* const answers = s.answers.get(block[nc]);
   // Each point visits its cluster's candidates in key order, so consecutive shifts are close
   // and each answer is a good seed for the next query.
-  std::vector<std::uint32_t> visit(cand.bins.size());
+  std::vector<std::uint32_t>& visit = s.visit;
+  visit.resize(cand.bins.size());
   for (std::size_t c = 0; c < nc; ++c) {
     const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
     for (std::uint32_t j = 0; j < kc; ++j) visit[o + j] = j;
@@ -139,22 +194,26 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
       const std::size_t row = block[c] + (slot - ci.offsets[c]) * kc;
       const bool prev_same = slot > b && plan.cluster_of[slot - 1] == c;
-      const Vec3& p = ps[slot];
+      const Vec3 p = ps[slot];
+      const std::uint32_t guided = nn1[slot];
+      const double bin = plan.params[c].step;
+      std::uint32_t previous = guided;
       for (std::uint32_t step = 0; step < kc; ++step) {
         const std::uint32_t j = visit[o + step];
         const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
-        // Seeds: this point's previous candidate's answer (or its stage-1 answer) and the
-        // previous point's answer for this candidate, whichever is closer.
-        std::uint32_t hint = step > 0 ? answers[row + visit[o + step - 1]] : nn1[slot];
+        // Seeds: this point's previous candidate's answer (or its stage-1 answer), its stage-1
+        // answer and the previous point's answer for this candidate, whichever is closest.
+        std::uint32_t hint = previous;
         Scalar hint_d = Q.squared_distance_at(q.data(), hint);
         const auto consider = [&](std::uint32_t other) {
           const Scalar d = Q.squared_distance_at(q.data(), other);
           if (d < hint_d) hint = other, hint_d = d;
         };
-        if (step > 0) consider(nn1[slot]);
+        if (step > 0) consider(guided);
         if (prev_same) consider(answers[row - kc + j]);
-        answers[row + j] = Q.nearest_position(q, hint);
-        keys2[row + j] = motion_key(Q.point_at(answers[row + j]), p, plan.params[c].step);
+        previous = Q.nearest_position(q, hint);
+        answers[row + j] = previous;
+        keys2[row + j] = motion_key(Q.point_at(previous), p, bin);
       }
     }
   });
@@ -162,12 +221,16 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   // Stage 2 votes: the rigid flow T of a cluster is its top bin. When T is one of the
   // candidates, that candidate's answers are the free-form NNs; otherwise the closest answer
   // seeds the free-form query.
-  std::vector<Key> rigid_key(nc);
-  std::vector<std::uint32_t> free_hint(n_slots);
-  std::vector<std::uint8_t> reused(nc);
+  std::vector<Key>& rigid_key = s.rigid_key;
+  rigid_key.resize(nc);
+  std::vector<std::uint32_t>& free_hint = s.free_hint;
+  free_hint.resize(n_slots);
+  std::vector<std::uint8_t>& reused = s.reused;
+  reused.resize(nc);
   rigid.resize(static_cast<Eigen::Index>(n_slots), 3);
   free.resize(static_cast<Eigen::Index>(n_slots), 3);
-  std::vector<Votes> votes(static_cast<std::size_t>(nt));
+  std::vector<Votes>& votes = s.votes.template get<std::vector<Votes>>();
+  if (votes.size() < static_cast<std::size_t>(nt)) votes.resize(static_cast<std::size_t>(nt));
   parallel_for(nc, nt, 16, [&](std::size_t b, std::size_t e, int tid) {
     Votes& v = votes[static_cast<std::size_t>(tid)];
     for (std::size_t c = b; c < e; ++c) {
