@@ -20,25 +20,33 @@ inline const Pair& pair_of(Eigen::Index n) {
   return *p;
 }
 
-/// compute() on `p` with `threads` threads and `Policy`; counters are milliseconds per call in
-/// each stage (both directions).
+/// compute() on `p` with `threads` threads and `Policy`, with `workspace` through a kept
+/// rvloss::Workspace (allocated by one untimed call, as in a training loop); counters are
+/// milliseconds per call in each stage (both directions).
 template <class Policy>
-void run_compute(benchmark::State& state, const Pair& p, int threads) {
+void run_compute(benchmark::State& state, const Pair& p, int threads, bool workspace = false) {
   rvloss::Options opt;
   opt.num_threads = threads;
-  rvloss::Timings sum;
-  for (auto _ : state) {
+  rvloss::Workspace<double> ws;
+  if (workspace) ws.compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
+  const auto call = [&]() -> rvloss::Timings {
+    if (workspace) return ws.compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{}).timings;
     const auto r = rvloss::compute(p.P0, p.P1, p.F0, p.c0, p.c1, opt, Policy{});
     benchmark::DoNotOptimize(r.loss);
-    sum.trees += r.timings.trees;
-    sum.stage1 += r.timings.stage1;
-    sum.vote1 += r.timings.vote1;
-    sum.stage2 += r.timings.stage2;
-    sum.free += r.timings.free;
-    sum.backward_nn += r.timings.backward_nn;
-    sum.loss += r.timings.loss;
-    sum.total += r.timings.total;
-    sum.nn_queries = r.timings.nn_queries;
+    return r.timings;
+  };
+  rvloss::Timings sum;
+  for (auto _ : state) {
+    const rvloss::Timings t = call();
+    sum.trees += t.trees;
+    sum.stage1 += t.stage1;
+    sum.vote1 += t.vote1;
+    sum.stage2 += t.stage2;
+    sum.free += t.free;
+    sum.backward_nn += t.backward_nn;
+    sum.loss += t.loss;
+    sum.total += t.total;
+    sum.nn_queries = t.nn_queries;
   }
   const auto it = static_cast<double>(state.iterations());
   state.counters["L0"] = static_cast<double>(p.P0.rows());

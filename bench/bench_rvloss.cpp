@@ -1,7 +1,8 @@
 // Google Benchmark suite: components and compute() at 10k, 40k, 80k, 100k points, 1 and 2
-// threads. Run: build/bench/rvloss_bench [--benchmark_filter=...]
+// threads (BM_ComputeWorkspace: through a kept rvloss::Workspace).
+// Run: build/bench/rvloss_bench [--benchmark_filter=...]
 // With RVLOSS_BENCH_DATA=DIR (P0 P1 F0 c0 c1 .npy, as written by `rvloss_dump scene`) it also
-// times compute() on that pair: BM_ComputeData/threads:T.
+// times compute() on that pair: BM_ComputeData/threads:T and BM_ComputeDataWorkspace/threads:T.
 
 #include <benchmark/benchmark.h>
 
@@ -74,8 +75,17 @@ void BM_Compute(benchmark::State& state) {
   run_compute<Policy>(state, pair_of(state.range(0)), static_cast<int>(state.range(1)));
 }
 
+void BM_ComputeWorkspace(benchmark::State& state) {
+  run_compute<rvloss::DefaultPolicy>(state, pair_of(state.range(0)),
+                                     static_cast<int>(state.range(1)), true);
+}
+
 void BM_ComputeData(benchmark::State& state, const bench::Pair* p) {
   run_compute<rvloss::DefaultPolicy>(state, *p, static_cast<int>(state.range(0)));
+}
+
+void BM_ComputeDataWorkspace(benchmark::State& state, const bench::Pair* p) {
+  run_compute<rvloss::DefaultPolicy>(state, *p, static_cast<int>(state.range(0)), true);
 }
 
 bench::Pair load_pair(const std::string& dir) {
@@ -121,6 +131,11 @@ BENCHMARK(BM_Compute<rvloss::DefaultPolicy>)
     ->ArgNames({"n", "threads"})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+BENCHMARK(BM_ComputeWorkspace)
+    ->ArgsProduct({{40000, 80000}, {1, 2}})
+    ->ArgNames({"n", "threads"})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(BM_Compute<HashPolicy>)
     ->Args({40000, 1})
     ->ArgNames({"n", "threads"})
@@ -141,6 +156,12 @@ int main(int argc, char** argv) {
   if (const char* dir = std::getenv("RVLOSS_BENCH_DATA")) {
     data = std::make_unique<bench::Pair>(load_pair(dir));
     benchmark::RegisterBenchmark("BM_ComputeData", BM_ComputeData, data.get())
+        ->ArgName("threads")
+        ->Arg(1)
+        ->Arg(2)
+        ->Unit(benchmark::kMillisecond)
+        ->UseRealTime();
+    benchmark::RegisterBenchmark("BM_ComputeDataWorkspace", BM_ComputeDataWorkspace, data.get())
         ->ArgName("threads")
         ->Arg(1)
         ->Arg(2)

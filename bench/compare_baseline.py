@@ -6,9 +6,10 @@ Pairs: the benchmark's synthetic scenes at each of --sizes points (written by
 `rvloss_dump scene N 1`, DBSCAN clusters, guidance = ground truth + 0.1 m noise) and, when
 --av2 is given and present, the real pair (ground removed, estimate0 as guidance, HDBSCAN
 clusters with the OpenSceneFlow preset). For each pair it times the numpy baseline
-(single-threaded, best of --repeat) and the Google Benchmark case BM_ComputeData/threads:T
-(median of --repeat) for T = 1, 2, and prints a markdown table with the ratios and one with
-rvloss's time per stage.
+(single-threaded, best of --repeat) and the Google Benchmark cases BM_ComputeData/threads:T
+(one-shot compute() calls) and BM_ComputeDataWorkspace/threads:T (calls through a kept
+rvloss::Workspace, as in a training loop), medians of --repeat, for T = 1, 2, and prints a
+markdown table with the ratios and one with rvloss's time per stage (one-shot calls).
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
@@ -34,8 +35,8 @@ def baseline_seconds(indir, repeat):
         return json.load(f)["seconds"]
 
 
-def rvloss_seconds(bench, indir, threads, repeat):
-    flt = f"BM_ComputeData/threads:{threads}/real_time$"
+def rvloss_seconds(bench, indir, threads, repeat, case="BM_ComputeData"):
+    flt = f"{case}/threads:{threads}/real_time$"
     env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
     res = subprocess.run([bench, f"--benchmark_filter={flt}", "--benchmark_format=json",
                           f"--benchmark_repetitions={repeat}",
@@ -93,13 +94,16 @@ def main():
         base = baseline_seconds(indir, args.repeat)
         t1, s1 = rvloss_seconds(bench, indir, 1, args.repeat)
         t2, s2 = rvloss_seconds(bench, indir, 2, args.repeat)
-        rows.append((name, L0, L1, base, t1, t2, s1, s2))
+        w1, _ = rvloss_seconds(bench, indir, 1, args.repeat, "BM_ComputeDataWorkspace")
+        w2, _ = rvloss_seconds(bench, indir, 2, args.repeat, "BM_ComputeDataWorkspace")
+        rows.append((name, L0, L1, base, t1, t2, w1, w2, s1, s2))
     print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
-          "rvloss, 2 threads (s) | ratio |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for name, L0, L1, base, t1, t2, _, _ in rows:
+          "rvloss, 2 threads (s) | ratio | kept Workspace, 1 thread (s) | ratio | "
+          "kept Workspace, 2 threads (s) | ratio |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
         print(f"| {name} | {L0} | {L1} | {base:.3f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
-              f"{base / t2:.1f}x |")
+              f"{base / t2:.1f}x | {w1:.4f} | {base / w1:.1f}x | {w2:.4f} | {base / w2:.1f}x |")
     print()
     print("rvloss per stage (ms per call, medians of the same runs):")
     print()

@@ -1,0 +1,99 @@
+#!/usr/bin/env python3
+"""Share of compute()'s time spent inside the exact NN search routine, from a sampling profile.
+
+For each pair (the benchmark's synthetic scenes at --sizes points and, with --av2, the real
+pair, written as in compare_baseline.py) it runs the Google Benchmark case
+BM_ComputeData/threads:T (with --workspace BM_ComputeDataWorkspace/threads:T) under
+`perf record -e cpu-clock` for about --seconds seconds and
+counts the samples whose function is `rvloss::KdTree<...>::search` (every NN search of
+compute() ends there: guided, stage 2, free form and backward). Everything else (tree builds,
+seed distances, quantization, votes, NMS, loss, loading the pair once) is "outside NN search";
+of that, the samples in the kernel (mostly page faults of freshly allocated memory) are also
+shown on their own.
+
+Needs Linux `perf` with permission to sample (perf_event_paranoid <= 2 or root).
+
+usage: nn_share.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--threads 1]
+                   [--seconds 5] [--workspace]
+"""
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from compare_baseline import av2_pair  # noqa: E402
+
+SEARCH = re.compile(r"^rvloss::KdTree<[^>]*>::search(\s|\(|$)")
+
+
+def profile(bench, indir, case, threads, seconds, workdir):
+    data = os.path.join(workdir, "perf.data")
+    env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
+    subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-F", "2000", "-o", data, "--",
+                    bench, f"--benchmark_filter={case}/threads:{threads}/real_time$",
+                    f"--benchmark_min_time={seconds}"],
+                   check=True, env=env, stdout=subprocess.DEVNULL)
+    report = subprocess.run(["perf", "report", "-i", data, "--stdio", "--no-children",
+                             "--sort", "symbol", "--percent-limit", "0", "-g", "none"],
+                            check=True, capture_output=True, text=True).stdout
+    inside = kernel = total = 0.0
+    for line in report.splitlines():
+        m = re.match(r"\s*([0-9.]+)%\s+\[([.k])\]\s+(.*)", line)
+        if not m:
+            continue
+        share = float(m.group(1))
+        total += share
+        if m.group(2) == "k":
+            kernel += share
+        elif SEARCH.search(m.group(3).strip()):
+            inside += share
+    if total <= 0:
+        sys.exit("perf recorded no samples")
+    return inside / total, kernel / total
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build", required=True, help="build folder with bench/ and tests/")
+    ap.add_argument("--sizes", default="40000,80000")
+    ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--workspace", action="store_true",
+                    help="profile calls through a kept Workspace (BM_ComputeDataWorkspace)")
+    args = ap.parse_args()
+    if shutil.which("perf") is None:
+        sys.exit("nn_share.py needs Linux perf (apt-get install linux-perf)")
+    bench = os.path.join(args.build, "bench", "rvloss_bench")
+    workdir = tempfile.mkdtemp(prefix="rvloss_nn_share_")
+    pairs = []
+    for n in (int(s) for s in args.sizes.split(",") if s):
+        indir = os.path.join(workdir, f"scene{n}")
+        os.makedirs(indir)
+        subprocess.run([os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(n), "1",
+                        indir], check=True, stdout=subprocess.DEVNULL)
+        pairs.append((f"synthetic {n}", indir))
+    if args.av2 and os.path.isfile(os.path.join(args.av2, "pc0.npy")):
+        indir = os.path.join(workdir, "av2")
+        os.makedirs(indir)
+        av2_pair(args.build, args.av2, indir)
+        pairs.append(("av2-demo (HDBSCAN)", indir))
+    elif args.av2:
+        print(f"SKIP av2-demo: {args.av2} not found")
+    print("| pair | threads | inside KdTree::search | outside NN search | of which in the kernel |")
+    print("|---|---:|---:|---:|---:|")
+    for name, indir in pairs:
+        case = "BM_ComputeDataWorkspace" if args.workspace else "BM_ComputeData"
+        share, kernel = profile(bench, indir, case, args.threads, args.seconds, workdir)
+        print(f"| {name} | {args.threads} | {100 * share:.1f}% | {100 * (1 - share):.1f}% | "
+              f"{100 * kernel:.1f}% |")
+    shutil.rmtree(workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
