@@ -22,7 +22,8 @@ add_executable(rvloss_tests
   test_refine.cpp
   test_spatial_order.cpp
   test_synthetic_scene.cpp
-  test_votes.cpp)
+  test_votes.cpp
+  test_workspace.cpp)
 target_link_libraries(rvloss_tests PRIVATE rvloss::rvloss doctest::doctest)
 target_compile_definitions(rvloss_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
 rvloss_warnings(rvloss_tests)

@@ -342,6 +342,7 @@ int main(int argc, char** argv) {
       created_dirs.push_back(args.out);
     }
     progress(0, n, args.quiet || !many);
+    rvloss::Workspace<Cloud::Scalar> ws;  // the tree and buffers serve frame after frame
     for (std::size_t fi = 0; fi < n; ++fi) {
       const FramePaths& fp = args.frames[fi];
       try {
@@ -397,9 +398,9 @@ int main(int argc, char** argv) {
           single_stage(Q0, Q1, G0, c0, args.opt, rigid, free);
           st.refine.total = seconds_since(t0);
         } else {
-          auto r = rvloss::refine(Q0, Q1, G0, c0, args.opt);
-          rigid = std::move(r.rigid);
-          free = std::move(r.free);
+          const auto& r = ws.refine(Q0, Q1, G0, c0, args.opt);
+          rigid = r.rigid;
+          free = r.free;
           st.refine = r.timings;
         }
         const Cloud rigid_full = scatter(rigid, keep0), free_full = scatter(free, keep0);

@@ -194,11 +194,13 @@ int main(int argc, char** argv) {
     Adam adam(x.size(), args.lr);
     Cloud F(L0, 3);
     double first = 0, last = 0, first_epe = 0, last_epe = 0;
-    rvloss::Result<float> r;
+    rvloss::Workspace<float> ws;  // trees and buffers kept from iteration to iteration
+    const rvloss::Result<float>* last_result = nullptr;
     for (int it = 0; it <= args.iterations; ++it) {
       for (Eigen::Index i = 0; i < L0; ++i)
         for (int a = 0; a < 3; ++a) F(i, a) = static_cast<float>(x[3 * group[i] + a]);
-      r = rvloss::compute(p.P0, p.P1, F, c0, c1, args.opt);
+      const rvloss::Result<float>& r = ws.compute(p.P0, p.P1, F, c0, c1, args.opt);
+      last_result = &r;
       const double loss = static_cast<double>(r.loss);
       (it == 0 ? first : last) = loss;
       const auto e = epe(F, p.gt0), er = epe(r.rigid0, p.gt0);
@@ -217,7 +219,7 @@ int main(int argc, char** argv) {
     std::printf("loss %.5f -> %.5f (%.1f%% lower) in %.1f s\n", first, last, 100.0 * drop,
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
     if (!args.png.empty()) {
-      rvloss::bev::write_figure(args.png, p.P0, {F, r.rigid0, r.free0, p.gt0},
+      rvloss::bev::write_figure(args.png, p.P0, {F, last_result->rigid0, last_result->free0, p.gt0},
                                 {"trained flow", "rigid label", "free-form label", "ground truth"});
       std::printf("wrote %s\n", args.png.c_str());
     }

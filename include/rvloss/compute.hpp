@@ -172,33 +172,4 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   return std::move(s.result);
 }
 
-/// Storage for repeated compute() calls (one per training loop and thread): the KD-trees, the
-/// per-point and per-vote arrays and the result are kept from call to call, so that calls on
-/// clouds no larger than before allocate (almost) nothing. Results are those of compute(). Not
-/// for concurrent calls; about 0.5 KiB per point of the largest pair stays allocated.
-///
-///   rvloss::Workspace<float> ws;
-///   for (...) { const auto& r = ws.compute(P0, P1, F0, c0, c1, opt); ... }
-template <class Scalar>
-class Workspace {
- public:
-  Workspace() = default;
-  Workspace(const Workspace&) = delete;
-  Workspace& operator=(const Workspace&) = delete;
-
-  /// compute() of the same arguments (clouds of scalar type `Scalar`). The result stays valid
-  /// until the next call (after a throwing call its contents are unspecified).
-  template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
-  const Result<Scalar>& compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
-                                const Eigen::Ref<const Eigen::VectorXi>& c0,
-                                const Eigen::Ref<const Eigen::VectorXi>& c1,
-                                const Options& opt = {}, const Policy& policy = {}) {
-    detail::compute_into(storage_, true, P0, P1, F0, c0, c1, opt, policy);
-    return storage_.result;
-  }
-
- private:
-  detail::ComputeStorage<Scalar> storage_;
-};
-
 }  // namespace rvloss

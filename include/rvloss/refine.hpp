@@ -23,6 +23,37 @@ struct RefineResult {
   Timings timings;
 };
 
+namespace detail {
+
+/// refine() into `r` with the tree and runoff buffers given; with `keep` the tree keeps its
+/// build buffers for the next call.
+template <class Scalar, class CloudP0, class CloudP1, class CloudF0, class Policy>
+void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineResult<Scalar>& r,
+                 bool keep, const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
+                 const Eigen::Ref<const Eigen::VectorXi>& c0, const Options& opt,
+                 const Policy& policy) {
+  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP0>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
+                "rvloss::refine: P0, P1 and F0 must have the same scalar type (a Workspace's)");
+  const auto start = std::chrono::steady_clock::now();
+  check_options(opt);
+  check_source(P0, "P0", F0, "F0", c0, "c0");
+  require(traits::size(P1) > 0, "P1", "is empty");
+  check_cloud(P1, "P1");
+
+  r.timings = {};
+  const VotePlan plan = make_plan(P0, c0, opt, policy, motion_bound(P0, P1));
+  auto t0 = std::chrono::steady_clock::now();
+  tree1.rebuild(P1, keep);
+  r.timings.trees += seconds_since(t0);
+  runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
+         spatial_order(P0), {}, storage);
+  r.timings.total = seconds_since(start);
+}
+
+}  // namespace detail
+
 /// Runoff vote of `P0` (#P0 by 3) against `P1` (#P1 by 3) guided by the predicted flow `F0`
 /// (#P0 by 3), clustered by `c0` (#P0, < 0 = singleton). Only the forward direction; no loss.
 /// Throws rvloss::invalid_argument on bad input (SEMANTICS.md).
@@ -32,24 +63,10 @@ RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1&
                                                const Eigen::Ref<const Eigen::VectorXi>& c0,
                                                const Options& opt = {}, const Policy& policy = {}) {
   using Scalar = traits::scalar_t<CloudP0>;
-  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
-                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
-                "rvloss::refine: P0, P1 and F0 must have the same scalar type");
-  const auto start = std::chrono::steady_clock::now();
-  detail::check_options(opt);
-  detail::check_source(P0, "P0", F0, "F0", c0, "c0");
-  detail::require(traits::size(P1) > 0, "P1", "is empty");
-  detail::check_cloud(P1, "P1");
-
-  RefineResult<Scalar> r;
-  const VotePlan plan = make_plan(P0, c0, opt, policy, detail::motion_bound(P0, P1));
-  auto t0 = std::chrono::steady_clock::now();
-  const KdTree<Scalar> tree1(P1);
-  r.timings.trees += detail::seconds_since(t0);
+  KdTree<Scalar> tree1;
   detail::RunoffStorage<Scalar> storage;
-  detail::runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
-                 spatial_order(P0), {}, storage);
-  r.timings.total = detail::seconds_since(start);
+  RefineResult<Scalar> r;
+  detail::refine_into(tree1, storage, r, false, P0, P1, F0, c0, opt, policy);
   return r;
 }
 

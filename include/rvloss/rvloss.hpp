@@ -17,3 +17,4 @@
 #include "rvloss/policy.hpp"
 #include "rvloss/refine.hpp"
 #include "rvloss/votes.hpp"
+#include "rvloss/workspace.hpp"
