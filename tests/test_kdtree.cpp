@@ -102,6 +102,12 @@ TEST_CASE("kdtree: a rebuilt or cleared tree answers like a new one") {
   check(A);
   tree.clear();
   CHECK(tree.empty());
+  std::uint32_t idx[2];
+  double dist[2];
+  CHECK(tree.knn(Eigen::Vector3d::Zero(), 2, idx, dist) == 0);
+  int visited = 0;
+  tree.radius_visit(Eigen::Vector3d::Zero(), 1e6, [&](std::uint32_t) { ++visited; });
+  CHECK(visited == 0);
   tree.rebuild(A);
   check(A);
 }

@@ -178,6 +178,7 @@ class KdTree {
   /// The `k` nearest points to `q`, closest first: writes min(k, size()) indices and squared
   /// distances and returns that count.
   std::size_t knn(const Vec3& q, std::size_t k, Index* indices, Scalar* squared_dists) const {
+    if (n_ == 0 || k == 0) return 0;
     nanoflann::KNNResultSet<Scalar, Index, std::size_t> result(k);
     result.init(indices, squared_dists);
     tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
@@ -188,6 +189,7 @@ class KdTree {
   /// Calls `visit(index)` for every point with squared distance <= `radius_sq` from `q`.
   template <class Visit>
   void radius_visit(const Vec3& q, Scalar radius_sq, Visit&& visit) const {
+    if (n_ == 0) return;
     Radius<Visit> result{radius_sq, visit, perm_.data(),
                          std::nextafter(radius_sq, std::numeric_limits<Scalar>::max())};
     tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());

@@ -123,8 +123,8 @@ struct RunoffStorage {
 /// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
 /// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`. Points are
 /// visited cluster by cluster in the order of `spatial` (see visit_order()); `hints` (per row of
-/// P, indices into Q near P_i + G_i, kNoHint = none; empty = none) seed stage 1. The results
-/// depend on neither.
+/// P, indices into Q near P_i + G_i, kNoHint = none; empty = none) seed stage 1, and `s` holds
+/// the buffers (reused from earlier calls). The results depend on none of them.
 ///
 /// Every per-point array is kept in visiting order ("slots": cluster c owns the slots
 /// [offsets[c], offsets[c + 1])), the points are copied into that order once, and answers are
