@@ -131,13 +131,14 @@ BENCHMARK(BM_Compute<rvloss::DefaultPolicy>)
     ->ArgNames({"n", "threads"})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK(BM_ComputeWorkspace)
-    ->ArgsProduct({{40000, 80000}, {1, 2}})
+BENCHMARK(BM_Compute<HashPolicy>)
+    ->Args({40000, 1})
     ->ArgNames({"n", "threads"})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK(BM_Compute<HashPolicy>)
-    ->Args({40000, 1})
+// After the one-shot cases: a kept Workspace leaves the allocator warm for later cases.
+BENCHMARK(BM_ComputeWorkspace)
+    ->ArgsProduct({{40000, 80000}, {1, 2}})
     ->ArgNames({"n", "threads"})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
