@@ -84,8 +84,12 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
   });
 
   // The trees over P1, and for the backward direction over P0 + F0 and P0, built concurrently.
+  // With several threads the tree over P0 (not needed before the forward vote) is built beside
+  // the backward NN instead, so that no thread waits while it alone is built.
+  const bool beside = opt.bidirectional && nt > 1;
   auto t0 = std::chrono::steady_clock::now();
-  parallel_for(opt.bidirectional ? 3 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
+  const std::size_t trees = opt.bidirectional ? (beside ? 2 : 3) : 1;
+  parallel_for(trees, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t which = b; which < e; ++which) {
       KdTree<Scalar>& tree = which == 0 ? s.tree1 : which == 1 ? s.warped : s.tree0;
       if (which == 0) tree.rebuild(P1, keep);
@@ -98,13 +102,6 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
   });
   t.trees += seconds_since(t0);
 
-  // Queries go in the trees' leaf orders of their source clouds, so that consecutive queries
-  // are close and each answer seeds the next search well.
-  if (opt.bidirectional)
-    s.tree0.leaf_order(s.order0);
-  else
-    s.order0 = spatial_order(P0);
-
   // The backward NN comes first: its answers seed both stage-1 searches. The backward query
   // P1_j + F1_j = P1_j - F0[nn_j] lies within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j
   // with nn_j = i puts P1_j near the forward query P0_i + F0_i.
@@ -114,9 +111,38 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     std::vector<std::uint32_t>& nn = s.nn;
     nn.resize(static_cast<std::size_t>(L1));
     s.tree1.leaf_order(s.order1);
-    s.warped.nearest_batch(
-        nn.size(), [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); },
-        nn.data(), nt, s.order1.data());
+    const auto query = [&](std::size_t j) {
+      return traits::point(P1, static_cast<Eigen::Index>(j));
+    };
+    if (!beside) {
+      s.warped.nearest_batch(nn.size(), query, nn.data(), nt, s.order1.data());
+    } else {
+      // Work item 0 builds the tree over P0, the others are chunks of the NN queries; the
+      // step's time is shared between trees and backward NN in proportion to their work.
+      constexpr std::size_t chunk = 1024;
+      const std::size_t chunks = (nn.size() + chunk - 1) / chunk;
+      double build = 0;
+      std::vector<double> busy(static_cast<std::size_t>(nt), 0.0);
+      parallel_for(chunks + 1, nt, 1, [&](std::size_t b, std::size_t e, int tid) {
+        for (std::size_t item = b; item < e; ++item) {
+          const auto t_item = std::chrono::steady_clock::now();
+          if (item == 0) {
+            s.tree0.rebuild(P0, keep);
+            build = seconds_since(t_item);
+            continue;
+          }
+          const std::size_t first = (item - 1) * chunk;
+          s.warped.nearest_batch(std::min(chunk, nn.size() - first), query, nn.data(), 1,
+                                 s.order1.data() + first);
+          busy[static_cast<std::size_t>(tid)] += seconds_since(t_item);
+        }
+      });
+      double searching = 0;
+      for (const double b : busy) searching += b;
+      const double share = seconds_since(t0) * build / std::max(build + searching, 1e-12);
+      t.trees += share;
+      t.backward_nn -= share;
+    }
     r.nn.resize(L1);
     r.flow1.resize(L1, 3);
     s.hints0.assign(static_cast<std::size_t>(L0), kNoHint);
@@ -136,6 +162,12 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     r.free1.resize(0, 3);
   }
 
+  // Queries go in the trees' leaf orders of their source clouds, so that consecutive queries
+  // are close and each answer seeds the next search well.
+  if (opt.bidirectional)
+    s.tree0.leaf_order(s.order0);
+  else
+    s.order0 = spatial_order(P0);
   runoff(P0, s.tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, s.order0, s.hints0, s.runoff);
   if (!keep) {
     s.runoff = RunoffStorage<Scalar>();
