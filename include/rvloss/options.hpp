@@ -17,6 +17,8 @@ struct Options {
 };
 
 /// Wall-clock seconds spent in each stage (both directions summed), and the number of NN searches.
+/// Where two stages run side by side (the tree over P0 beside the backward NN, with several
+/// threads), their common time is shared in proportion to the work of each.
 struct Timings {
   double trees = 0;            ///< building the KD-trees
   double stage1 = 0;           ///< guided NN queries and their quantization
