@@ -6,25 +6,11 @@
 #include <vector>
 
 #include "oracle.hpp"
+#include "results.hpp"
 #include "scenes.hpp"
 
-namespace {
-
-template <class R>
-bool same_labels(const R& a, const R& b) {
-  return a.rigid0 == b.rigid0 && a.free0 == b.free0 && a.rigid1 == b.rigid1 && a.free1 == b.free1 &&
-         a.nn == b.nn;
-}
-
-template <class R>
-void check_identical(const R& a, const R& b) {
-  CHECK(a.loss == b.loss);
-  CHECK(a.grad == b.grad);
-  CHECK(a.flow1 == b.flow1);
-  CHECK(same_labels(a, b));
-}
-
-}  // namespace
+using results::check_identical;
+using results::same_labels;
 
 TEST_CASE("compute: equals the brute-force oracle (loss, gradient, labels, both directions)") {
   for (std::uint64_t seed = 1; seed <= 10; ++seed) {

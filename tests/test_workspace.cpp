@@ -3,6 +3,7 @@
 #include <rvloss/workspace.hpp>
 #include <string>
 
+#include "results.hpp"
 #include "scenes.hpp"
 
 namespace {
@@ -11,19 +12,9 @@ struct HashPolicy : rvloss::DefaultPolicy {
   using votes_type = rvloss::HashVotes;
 };
 
-template <class R>
-void check_identical(const R& a, const R& b) {
-  CHECK(a.loss == b.loss);
-  CHECK(a.grad == b.grad);
-  CHECK(a.flow1 == b.flow1);
-  CHECK(a.rigid0 == b.rigid0);
-  CHECK(a.free0 == b.free0);
-  CHECK(a.rigid1 == b.rigid1);
-  CHECK(a.free1 == b.free1);
-  CHECK(a.nn == b.nn);
-}
-
 }  // namespace
+
+using results::check_identical;
 
 TEST_CASE("workspace: compute() through a kept Workspace equals compute(), call after call") {
   // Pairs of growing and shrinking sizes, both directions or one, several k, threads and

@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "../results.hpp"
 #include "../scenes.hpp"
 
 #if defined(_OPENMP)
@@ -24,6 +25,8 @@
 #endif
 
 namespace {
+
+using results::check_identical;
 
 using RowsF = Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor>;
 
@@ -98,17 +101,6 @@ void check_parity(const rvloss::Result<float>& cpu, const rvloss::Result<float>&
   CHECK(cpu.nn == dev.nn);
   CHECK((cpu.grad - dev.grad).cwiseAbs().maxCoeff() <=
         1e-6f * (1 + cpu.grad.cwiseAbs().maxCoeff()));
-}
-
-void check_identical(const rvloss::Result<float>& a, const rvloss::Result<float>& b) {
-  CHECK(a.loss == b.loss);
-  CHECK(a.grad == b.grad);
-  CHECK(a.rigid0 == b.rigid0);
-  CHECK(a.free0 == b.free0);
-  CHECK(a.flow1 == b.flow1);
-  CHECK(a.rigid1 == b.rigid1);
-  CHECK(a.free1 == b.free1);
-  CHECK(a.nn == b.nn);
 }
 
 /// Original index of the grid's nearest point to query row t.
