@@ -67,6 +67,25 @@ def av2_pair(build, data, indir):
                         "--preset", "opensceneflow"], check=True, capture_output=True)
 
 
+def write_pairs(build, sizes, av2, root=None):
+    """The synthetic pairs of `sizes` (comma-separated point counts) and, when `av2` names a
+    folder that holds the demo pair, the real one, each written to a new folder below `root`
+    (None = the system's temporary folder). Returns [(name, folder)]."""
+    pairs = []
+    for n in (int(s) for s in sizes.split(",") if s):
+        indir = tempfile.mkdtemp(prefix=f"rvloss_cmp_{n}_", dir=root)
+        subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1",
+                        indir], check=True, stdout=subprocess.DEVNULL)
+        pairs.append((f"synthetic {n}", indir))
+    if av2 and os.path.isfile(os.path.join(av2, "pc0.npy")):
+        indir = tempfile.mkdtemp(prefix="rvloss_cmp_av2_", dir=root)
+        av2_pair(build, av2, indir)
+        pairs.append(("av2-demo (HDBSCAN)", indir))
+    elif av2:
+        print(f"SKIP av2-demo: {av2} not found")
+    return pairs
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--build", required=True, help="build folder with bench/ and tests/")
@@ -75,18 +94,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     bench = os.path.join(args.build, "bench", "rvloss_bench")
-    pairs = []
-    for n in (int(s) for s in args.sizes.split(",") if s):
-        indir = tempfile.mkdtemp(prefix=f"rvloss_cmp_{n}_")
-        subprocess.run([os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(n), "1",
-                        indir], check=True)
-        pairs.append((f"synthetic {n}", indir))
-    if args.av2 and os.path.isfile(os.path.join(args.av2, "pc0.npy")):
-        indir = tempfile.mkdtemp(prefix="rvloss_cmp_av2_")
-        av2_pair(args.build, args.av2, indir)
-        pairs.append(("av2-demo (HDBSCAN)", indir))
-    elif args.av2:
-        print(f"SKIP av2-demo: {args.av2} not found")
+    pairs = write_pairs(args.build, args.sizes, args.av2)
     rows = []
     for name, indir in pairs:
         L0 = len(np.load(os.path.join(indir, "P0.npy")))

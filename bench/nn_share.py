@@ -26,7 +26,7 @@ import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-from compare_baseline import av2_pair  # noqa: E402
+from compare_baseline import write_pairs  # noqa: E402
 
 SEARCH = re.compile(r"^rvloss::KdTree<[^>]*>::search(\s|\(|$)")
 
@@ -71,20 +71,7 @@ def main():
         sys.exit("nn_share.py needs Linux perf (apt-get install linux-perf)")
     bench = os.path.join(args.build, "bench", "rvloss_bench")
     workdir = tempfile.mkdtemp(prefix="rvloss_nn_share_")
-    pairs = []
-    for n in (int(s) for s in args.sizes.split(",") if s):
-        indir = os.path.join(workdir, f"scene{n}")
-        os.makedirs(indir)
-        subprocess.run([os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(n), "1",
-                        indir], check=True, stdout=subprocess.DEVNULL)
-        pairs.append((f"synthetic {n}", indir))
-    if args.av2 and os.path.isfile(os.path.join(args.av2, "pc0.npy")):
-        indir = os.path.join(workdir, "av2")
-        os.makedirs(indir)
-        av2_pair(args.build, args.av2, indir)
-        pairs.append(("av2-demo (HDBSCAN)", indir))
-    elif args.av2:
-        print(f"SKIP av2-demo: {args.av2} not found")
+    pairs = write_pairs(args.build, args.sizes, args.av2, workdir)
     print("| pair | threads | inside KdTree::search | outside NN search | of which in the kernel |")
     print("|---|---:|---:|---:|---:|")
     for name, indir in pairs:
