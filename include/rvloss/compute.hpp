@@ -3,9 +3,9 @@
 /// rvloss::compute(): RVLoss with its gradient and pseudo labels, in both directions.
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <chrono>
 #include <cstdint>
-#include <memory>
 #include <type_traits>
 #include <vector>
 

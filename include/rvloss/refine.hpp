@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <chrono>
+#include <type_traits>
 
 #include "rvloss/grf.hpp"
 #include "rvloss/kdtree.hpp"
