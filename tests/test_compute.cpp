@@ -312,3 +312,19 @@ TEST_CASE("compute: timings count every NN search") {
   CHECK(r.timings.nn_queries >= fixed);
   CHECK(r.timings.nn_queries <= fixed + L0 + L1);
 }
+
+TEST_CASE("compute: stage times are non-negative and add up to at most the whole call") {
+  // With two threads the tree over P0 is built beside the backward NN, and that step's time is
+  // shared between the two stages.
+  const auto s = scenes::random_scene(11, 8, 300, 400, 0.2);
+  for (const int threads : {1, 2}) {
+    rvloss::Options opt;
+    opt.num_threads = threads;
+    const rvloss::Timings t = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt).timings;
+    for (const double stage : {t.trees, t.stage1, t.vote1, t.stage2, t.free, t.backward_nn, t.loss})
+      CHECK(stage >= 0);
+    CHECK(t.trees > 0);
+    CHECK(t.backward_nn > 0);
+    CHECK(t.trees + t.stage1 + t.vote1 + t.stage2 + t.free + t.backward_nn + t.loss <= t.total);
+  }
+}

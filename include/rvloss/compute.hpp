@@ -59,12 +59,7 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
                 "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
   const auto start = std::chrono::steady_clock::now();
-  check_options(opt);
-  check_source(P0, "P0", F0, "F0", c0, "c0");
-  require(traits::size(P1) > 0, "P1", "is empty");
-  check_cloud(P1, "P1");
-  require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
-          traits::size(P1), " rows");
+  check_inputs(opt, P0, F0, c0, P1, c1);
 
   Result<Scalar>& r = s.result;
   r.loss = 0;

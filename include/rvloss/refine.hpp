@@ -38,10 +38,7 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
                 "rvloss::refine: P0, P1 and F0 must have the same scalar type (a Workspace's)");
   const auto start = std::chrono::steady_clock::now();
-  check_options(opt);
-  check_source(P0, "P0", F0, "F0", c0, "c0");
-  require(traits::size(P1) > 0, "P1", "is empty");
-  check_cloud(P1, "P1");
+  check_inputs(opt, P0, F0, c0, P1);
 
   r.timings = {};
   const VotePlan plan = make_plan(P0, c0, opt, policy, motion_bound(P0, P1));

@@ -46,6 +46,26 @@ void check_source(const CloudP& P, const char* p_name, const CloudF& F, const ch
           " has ", traits::size(P), " rows");
 }
 
+/// Checks the inputs refine() takes: the options, `P0` with `F0` and `c0`, and `P1`.
+template <class CloudP0, class CloudF0, class CloudP1>
+void check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
+                  const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1) {
+  check_options(opt);
+  check_source(P0, "P0", F0, "F0", c0, "c0");
+  require(traits::size(P1) > 0, "P1", "is empty");
+  check_cloud(P1, "P1");
+}
+
+/// Checks the inputs compute() takes: those of refine() and `c1` matching `P1`.
+template <class CloudP0, class CloudF0, class CloudP1>
+void check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
+                  const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1,
+                  const Eigen::Ref<const Eigen::VectorXi>& c1) {
+  check_inputs(opt, P0, F0, c0, P1);
+  require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
+          traits::size(P1), " rows");
+}
+
 /// Positions of `plan` cluster by cluster, each cluster's in the order of `spatial` (the rows of
 /// P in a spatially coherent order, e.g. KdTree::leaf_order(); empty = index order), into
 /// `visit`; `pos_of` and `cursor` are scratch.
@@ -110,7 +130,7 @@ class AnySlot {
 /// Storage of a runoff vote, reusable by the next one (Workspace keeps one across calls).
 template <class Scalar>
 struct RunoffStorage {
-  std::vector<std::uint32_t> row_of, pos_of, cursor, nn1, visit, free_hint;
+  std::vector<std::uint32_t> row_of, pos_of, cursor, nn1, cand_order, free_hint;
   std::vector<Key> keys1, rigid_key;
   std::vector<Eigen::Matrix<Scalar, 3, 1>> ps;
   std::vector<std::size_t> block;
@@ -177,7 +197,7 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   std::uint32_t* const answers = s.answers.get(block[nc]);
   // Each point visits its cluster's candidates in key order, so consecutive shifts are close
   // and each answer is a good seed for the next query.
-  std::vector<std::uint32_t>& visit = s.visit;
+  std::vector<std::uint32_t>& visit = s.cand_order;
   visit.resize(cand.bins.size());
   for (std::size_t c = 0; c < nc; ++c) {
     const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;

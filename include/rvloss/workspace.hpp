@@ -13,9 +13,10 @@ namespace rvloss {
 
 /// Storage for repeated compute() or refine() calls (one per training loop or refinement job
 /// and thread): the KD-trees, the per-point and per-vote arrays and the result are kept from
-/// call to call, so that calls on clouds no larger than before allocate almost nothing (no
-/// page faults of fresh memory). Results are those of compute() and refine(). Not for
-/// concurrent calls; the storage of the largest call so far stays allocated.
+/// call to call, so that calls on clouds no larger than before allocate little: only the vote
+/// plans (clusters and their parameters) and, for refine(), the Morton order of P0 are made
+/// anew. Results are those of compute() and refine(). Not for concurrent calls; the storage of
+/// the largest call so far stays allocated.
 ///
 ///   rvloss::Workspace<float> ws;  // the clouds' scalar type
 ///   for (...) { const auto& r = ws.compute(P0, P1, F0, c0, c1, opt); ... }

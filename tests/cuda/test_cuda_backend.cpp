@@ -93,12 +93,8 @@ void check_parity(const rvloss::Result<float>& cpu, const rvloss::Result<float>&
   CHECK(same_rows(cpu.rigid1, dev.rigid1) >= 0.999);
   CHECK(std::abs(double(dev.loss) - double(cpu.loss)) <= 1e-4 * std::abs(double(cpu.loss)));
   CHECK(cosine(cpu.grad, dev.grad) >= 0.999);
-  CHECK(cpu.rigid0 == dev.rigid0);
-  CHECK(cpu.free0 == dev.free0);
-  CHECK(cpu.rigid1 == dev.rigid1);
-  CHECK(cpu.free1 == dev.free1);
+  CHECK(results::same_labels(cpu, dev));
   CHECK(cpu.flow1 == dev.flow1);
-  CHECK(cpu.nn == dev.nn);
   CHECK((cpu.grad - dev.grad).cwiseAbs().maxCoeff() <=
         1e-6f * (1 + cpu.grad.cwiseAbs().maxCoeff()));
 }

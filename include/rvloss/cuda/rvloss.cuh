@@ -443,12 +443,7 @@ Result<float> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
                     detail::is_float_cloud<CloudF0>(),
                 "rvloss::cuda::compute: P0, P1 and F0 must be float clouds");
   const auto start = std::chrono::steady_clock::now();
-  rvloss::detail::check_options(opt);
-  rvloss::detail::check_source(P0, "P0", F0, "F0", c0, "c0");
-  rvloss::detail::require(traits::size(P1) > 0, "P1", "is empty");
-  rvloss::detail::check_cloud(P1, "P1");
-  rvloss::detail::require(c1.size() == traits::size(P1), "c1", "has ", c1.size(),
-                          " entries but P1 has ", traits::size(P1), " rows");
+  rvloss::detail::check_inputs(opt, P0, F0, c0, P1, c1);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   const auto L1 = static_cast<std::size_t>(traits::size(P1));
   Workspace ws(stream);
@@ -482,10 +477,7 @@ RefineResult<float> refine(const CloudP0& P0, const CloudP1& P1, const CloudF0& 
                     detail::is_float_cloud<CloudF0>(),
                 "rvloss::cuda::refine: P0, P1 and F0 must be float clouds");
   const auto start = std::chrono::steady_clock::now();
-  rvloss::detail::check_options(opt);
-  rvloss::detail::check_source(P0, "P0", F0, "F0", c0, "c0");
-  rvloss::detail::require(traits::size(P1) > 0, "P1", "is empty");
-  rvloss::detail::check_cloud(P1, "P1");
+  rvloss::detail::check_inputs(opt, P0, F0, c0, P1);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   Workspace ws(stream);
   const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, Eigen::VectorXi());
