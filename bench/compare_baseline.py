@@ -9,7 +9,8 @@ clusters with the OpenSceneFlow preset). For each pair it times the numpy baseli
 (single-threaded, best of --repeat) and the Google Benchmark cases BM_ComputeData/threads:T
 (one-shot compute() calls) and BM_ComputeDataWorkspace/threads:T (calls through a kept
 rvloss::Workspace, as in a training loop), medians of --repeat, for T = 1, 2, and prints a
-markdown table with the ratios and one with rvloss's time per stage (one-shot calls).
+markdown table with the ratios (and the time a call may take for issue 6's 15x bar) and one
+with rvloss's time per stage (one-shot calls).
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
@@ -105,12 +106,12 @@ def main():
         w1, _ = rvloss_seconds(bench, indir, 1, args.repeat, "BM_ComputeDataWorkspace")
         w2, _ = rvloss_seconds(bench, indir, 2, args.repeat, "BM_ComputeDataWorkspace")
         rows.append((name, L0, L1, base, t1, t2, w1, w2, s1, s2))
-    print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
+    print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | 15x needs (s) | rvloss, 1 thread (s) | ratio | "
           "rvloss, 2 threads (s) | ratio | kept Workspace, 1 thread (s) | ratio | "
           "kept Workspace, 2 threads (s) | ratio |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
-        print(f"| {name} | {L0} | {L1} | {base:.3f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
+        print(f"| {name} | {L0} | {L1} | {base:.3f} | {base / 15:.4f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
               f"{base / t2:.1f}x | {w1:.4f} | {base / w1:.1f}x | {w2:.4f} | {base / w2:.1f}x |")
     print()
     print("rvloss per stage (ms per call, medians of the same runs):")

@@ -9,7 +9,9 @@ counts the samples whose function is `rvloss::KdTree<...>::search` (every NN sea
 compute() ends there: guided, stage 2, free form and backward). Everything else (tree builds,
 seed distances, quantization, votes, NMS, loss, loading the pair once) is "outside NN search";
 of that, the samples in the kernel (mostly page faults of freshly allocated memory) are also
-shown on their own.
+shown on their own. The call time is the benchmark's mean under the profiler, and "outside NN
+search (ms)" is that time times the share outside: what a call would still take if every search
+were free.
 
 Needs Linux `perf` with permission to sample (perf_event_paranoid <= 2 or root).
 
@@ -17,6 +19,7 @@ usage: nn_share.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--thread
                    [--seconds 5] [--workspace]
 """
 import argparse
+import json
 import os
 import re
 import shutil
@@ -33,11 +36,17 @@ SEARCH = re.compile(r"^rvloss::KdTree<[^>]*>::search(\s|\(|$)")
 
 def profile(bench, indir, case, threads, seconds, workdir):
     data = os.path.join(workdir, "perf.data")
+    out = os.path.join(workdir, "bench.json")
     env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
     subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-F", "2000", "-o", data, "--",
                     bench, f"--benchmark_filter={case}/threads:{threads}/real_time$",
-                    f"--benchmark_min_time={seconds}"],
-                   check=True, env=env, stdout=subprocess.DEVNULL)
+                    f"--benchmark_min_time={seconds}", f"--benchmark_out={out}",
+                    "--benchmark_out_format=json"],
+                   check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    with open(out) as f:
+        run = json.load(f)["benchmarks"][0]
+    scale = {"ms": 1.0, "us": 1e-3, "ns": 1e-6, "s": 1e3}[run["time_unit"]]
+    call_ms = run["real_time"] * scale
     report = subprocess.run(["perf", "report", "-i", data, "--stdio", "--no-children",
                              "--sort", "symbol", "--percent-limit", "0", "-g", "none"],
                             check=True, capture_output=True, text=True).stdout
@@ -54,7 +63,7 @@ def profile(bench, indir, case, threads, seconds, workdir):
             inside += share
     if total <= 0:
         sys.exit("perf recorded no samples")
-    return inside / total, kernel / total
+    return inside / total, kernel / total, call_ms
 
 
 def main():
@@ -72,13 +81,14 @@ def main():
     bench = os.path.join(args.build, "bench", "rvloss_bench")
     workdir = tempfile.mkdtemp(prefix="rvloss_nn_share_")
     pairs = write_pairs(args.build, args.sizes, args.av2, workdir)
-    print("| pair | threads | inside KdTree::search | outside NN search | of which in the kernel |")
-    print("|---|---:|---:|---:|---:|")
+    print("| pair | threads | call (ms, under perf) | inside KdTree::search | outside NN search | "
+          "outside NN search (ms) | of which in the kernel |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name, indir in pairs:
         case = "BM_ComputeDataWorkspace" if args.workspace else "BM_ComputeData"
-        share, kernel = profile(bench, indir, case, args.threads, args.seconds, workdir)
-        print(f"| {name} | {args.threads} | {100 * share:.1f}% | {100 * (1 - share):.1f}% | "
-              f"{100 * kernel:.1f}% |")
+        share, kernel, call_ms = profile(bench, indir, case, args.threads, args.seconds, workdir)
+        print(f"| {name} | {args.threads} | {call_ms:.1f} | {100 * share:.1f}% | "
+              f"{100 * (1 - share):.1f}% | {call_ms * (1 - share):.1f} | {100 * kernel:.1f}% |")
     shutil.rmtree(workdir, ignore_errors=True)
 
 
