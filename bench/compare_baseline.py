@@ -9,8 +9,8 @@ clusters with the OpenSceneFlow preset). For each pair it times the numpy baseli
 (single-threaded, best of --repeat) and the Google Benchmark cases BM_ComputeData/threads:T
 (one-shot compute() calls) and BM_ComputeDataWorkspace/threads:T (calls through a kept
 rvloss::Workspace, as in a training loop), medians of --repeat, for T = 1, 2, and prints a
-markdown table with the ratios (and the time a call may take for issue 6's 15x bar) and one
-with rvloss's time per stage (one-shot calls).
+markdown table with the ratios (and the time a call may take for issue 6's 15x bar), one with
+the speedup of two threads over one and one with rvloss's time per stage (one-shot calls).
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
@@ -113,6 +113,11 @@ def main():
     for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
         print(f"| {name} | {L0} | {L1} | {base:.3f} | {base / 15:.4f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
               f"{base / t2:.1f}x | {w1:.4f} | {base / w1:.1f}x | {w2:.4f} | {base / w2:.1f}x |")
+    print()
+    print("| pair | 2 threads vs 1, one-shot | 2 threads vs 1, kept Workspace |")
+    print("|---|---:|---:|")
+    for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
+        print(f"| {name} | {t1 / t2:.2f}x | {w1 / w2:.2f}x |")
     print()
     print("rvloss per stage (ms per call, medians of the same runs):")
     print()
