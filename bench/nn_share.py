@@ -38,15 +38,17 @@ def profile(bench, indir, case, threads, seconds, workdir):
     data = os.path.join(workdir, "perf.data")
     out = os.path.join(workdir, "bench.json")
     env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
-    subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-F", "2000", "-o", data, "--",
-                    bench, f"--benchmark_filter={case}/threads:{threads}/real_time$",
-                    f"--benchmark_min_time={seconds}", f"--benchmark_out={out}",
-                    "--benchmark_out_format=json"],
-                   check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    rec = subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-F", "2000", "-o", data,
+                          "--", bench, f"--benchmark_filter={case}/threads:{threads}/real_time$",
+                          f"--benchmark_min_time={seconds}", f"--benchmark_out={out}",
+                          "--benchmark_out_format=json"],
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if rec.returncode != 0:
+        sys.exit(f"perf record of {case} failed:\n{rec.stderr}")
     with open(out) as f:
-        run = json.load(f)["benchmarks"][0]
-    scale = {"ms": 1.0, "us": 1e-3, "ns": 1e-6, "s": 1e3}[run["time_unit"]]
-    call_ms = run["real_time"] * scale
+        result = json.load(f)["benchmarks"][0]
+    scale = {"ms": 1.0, "us": 1e-3, "ns": 1e-6, "s": 1e3}[result["time_unit"]]
+    call_ms = result["real_time"] * scale
     report = subprocess.run(["perf", "report", "-i", data, "--stdio", "--no-children",
                              "--sort", "symbol", "--percent-limit", "0", "-g", "none"],
                             check=True, capture_output=True, text=True).stdout
