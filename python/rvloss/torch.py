@@ -1,0 +1,466 @@
+"""RVLoss as a differentiable PyTorch loss of the predicted flow.
+
+The pseudo labels come from the C++ runoff vote (:func:`rvloss.compute`) and are constants for
+differentiation, the paper's stop-gradient; the loss is formed from them in torch::
+
+    loss = w_r * (rigid0 + rigid1) + w_f * (free0 + free1)
+    rigid0 = mean_i |T0''_i - F0_i|     free0 = mean_i |F0''_i - F0_i|          (pc0, L0 rows)
+    rigid1 = mean_j |T1''_j - F1_j|     free1 = mean_j |F1''_j - F1_j|          (pc1, L1 rows)
+
+with the backward flow ``F1 = -F0[nn]``, ``nn_j = argmin_i |pc1_j - (pc0_i + F0_i)|``. The
+gradient with respect to ``F0`` is the C++ core's ``grad`` (same operations in float64) and is
+0 where a residual is exactly 0, never NaN.
+
+- :func:`rvloss`: one sample (tensors) or a batch (lists of tensors of different sizes, as
+  OpenSceneFlow passes them; the batch loss is the mean of the samples', which are voted in
+  parallel threads).
+- :class:`RVLoss`: the same as an ``nn.Module`` holding the options.
+- :func:`pseudo_label_loss`: the loss of a flow against pseudo labels held fixed.
+
+Devices: CPU tensors are read in place by the core (no copy). Tensors on another device (CUDA)
+are copied to the host for the vote, the pseudo labels are copied back, and the loss and its
+gradient are formed on the tensors' own device.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import re
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
+
+from . import _core
+
+__all__ = ["PseudoLabels", "RVLoss", "pseudo_label_loss", "rvloss"]
+
+_CLOUD_DTYPES = (torch.float32, torch.float64)
+# A flow in half precision (autocast) is promoted to the clouds' dtype; its gradient comes
+# back in its own dtype.
+_HALF_DTYPES = (torch.float16, torch.bfloat16)
+_INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
+_CORE_NAMES = {"p0": "pc0", "p1": "pc1", "f0": "est_flow", "c0": "labels0", "c1": "labels1"}
+_CORE_NAME_RE = re.compile(r"\b(p0|p1|f0|c0|c1)\b")
+
+# Test hook: when True, CPU tensors take the path of tensors on other devices (copied to the
+# host for the vote, pseudo labels copied back), so that path is exercised without a GPU.
+_force_host_copy = False
+
+
+class PseudoLabels(NamedTuple):
+    """Pseudo labels of one sample, on the flow's device, the clouds' dtype, no gradient.
+
+    ``rigid1``, ``free1`` and ``nn`` are None when the loss is not bidirectional.
+    """
+
+    rigid0: Tensor  #: (L0, 3) rigid flow T0'' of pc0 (z = 0), metres
+    free0: Tensor  #: (L0, 3) free-form flow F0'' of pc0, metres
+    rigid1: Tensor | None  #: (L1, 3) rigid flow T1'' of pc1, metres
+    free1: Tensor | None  #: (L1, 3) free-form flow F1'' of pc1, metres
+    nn: Tensor | None  #: (L1,) int64: the row of pc0 whose flow carries pc1_j back
+
+
+# ---------------------------------------------------------------------------------- options
+
+
+def _real(name: str, v: Any, positive: bool) -> float:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        raise TypeError(f"{name}: expected a real number, got {type(v).__name__}")
+    v = float(v)
+    if not math.isfinite(v) or (v <= 0 if positive else v < 0):
+        raise ValueError(f"{name}: must be finite and {'> 0' if positive else '>= 0'}, got {v!r}")
+    return v
+
+
+def _integer(name: str, v: Any, low: int) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+        raise TypeError(f"{name}: expected an int, got {type(v).__name__}")
+    if v < low:
+        raise ValueError(f"{name}: must be >= {low}, got {v}")
+    return int(v)
+
+
+def _check_options(voting_step, k, bidirectional, rigid_weight, free_weight, num_threads) -> dict:
+    """The options as a dict of plain Python values; TypeError/ValueError naming a bad one."""
+    if not isinstance(bidirectional, (bool, np.bool_)):
+        raise TypeError(f"bidirectional: expected a bool, got {type(bidirectional).__name__}")
+    return {
+        "voting_step": _real("voting_step", voting_step, True),
+        "k": _integer("k", k, 1),
+        "bidirectional": bool(bidirectional),
+        "rigid_weight": _real("rigid_weight", rigid_weight, False),
+        "free_weight": _real("free_weight", free_weight, False),
+        "num_threads": _integer("num_threads", num_threads, 0),
+    }
+
+
+# ---------------------------------------------------------------------------------- inputs
+
+
+class _Sample:
+    """One validated sample: its tensors and the names errors give them."""
+
+    __slots__ = ("flow", "labels0", "labels1", "names", "pc0", "pc1")
+
+    def __init__(self, pc0, pc1, flow, labels0, labels1, names):
+        args = (pc0, pc1, flow, labels0, labels1)
+        for a, name in zip(args, names):
+            if not isinstance(a, Tensor):
+                raise TypeError(f"{name}: expected a torch.Tensor, got {type(a).__name__}")
+        n_pc0, n_pc1, n_flow, n_l0, n_l1 = names
+        for a, name in ((pc0, n_pc0), (pc1, n_pc1), (flow, n_flow)):
+            if a.dim() != 2 or a.shape[1] != 3:
+                raise TypeError(f"{name}: expected shape (N, 3), got {tuple(a.shape)}")
+        for a, name in ((labels0, n_l0), (labels1, n_l1)):
+            if a.dim() != 1:
+                raise TypeError(
+                    f"{name}: expected a 1-D integer tensor, got shape {tuple(a.shape)}"
+                )
+            if a.dtype not in _INT_DTYPES:
+                raise TypeError(f"{name}: expected integer labels, got {a.dtype}")
+        if pc0.dtype not in _CLOUD_DTYPES:
+            raise TypeError(f"{n_pc0}: expected float32 or float64, got {pc0.dtype}")
+        if pc1.dtype != pc0.dtype:
+            raise TypeError(
+                f"{n_pc0}, {n_pc1}: must share one dtype, got {pc0.dtype} and {pc1.dtype}"
+            )
+        if flow.dtype != pc0.dtype and flow.dtype not in _HALF_DTYPES:
+            raise TypeError(
+                f"{n_flow}: expected {pc0.dtype} like {n_pc0} (or float16/bfloat16), got {flow.dtype}"
+            )
+        if flow.shape[0] != pc0.shape[0]:
+            raise ValueError(f"{n_flow}: has {flow.shape[0]} rows, {n_pc0} has {pc0.shape[0]}")
+        if labels0.shape[0] != pc0.shape[0]:
+            raise ValueError(
+                f"{n_l0}: has {labels0.shape[0]} labels, {n_pc0} has {pc0.shape[0]} points"
+            )
+        if labels1.shape[0] != pc1.shape[0]:
+            raise ValueError(
+                f"{n_l1}: has {labels1.shape[0]} labels, {n_pc1} has {pc1.shape[0]} points"
+            )
+        for a, name in zip(args, names):
+            if a.device != flow.device:
+                raise ValueError(
+                    f"{name}: is on {a.device}, {n_flow} on {flow.device} (one device per sample)"
+                )
+        self.pc0, self.pc1, self.flow, self.labels0, self.labels1 = args
+        self.names = names
+
+    def vote(self, opts: dict, num_threads: int):
+        """Runs the core on the host; returns (PseudoLabels on the flow's device, timings)."""
+        device = self.flow.device
+        copy = device.type != "cpu" or _force_host_copy
+        p0, p1, f0, c0, c1 = (
+            _host(t, copy) for t in (self.pc0, self.pc1, self.flow, self.labels0, self.labels1)
+        )
+        if f0.dtype != p0.dtype:
+            f0 = f0.to(p0.dtype)
+        try:
+            r = _core.compute(p0, p1, f0, c0, c1, **dict(opts, num_threads=num_threads))
+        except (ValueError, TypeError) as e:
+            names = dict(zip(("p0", "p1", "f0", "c0", "c1"), self.names))
+            raise type(e)(_CORE_NAME_RE.sub(lambda m: names[m.group(1)], str(e))) from None
+
+        def dev(a):
+            t = torch.from_numpy(a)
+            return t.to(device, copy=True) if copy else t
+
+        if opts["bidirectional"]:
+            pl = PseudoLabels(
+                dev(r.rigid0),
+                dev(r.free0),
+                dev(r.rigid1),
+                dev(r.free1),
+                torch.from_numpy(r.nn).to(device=device, dtype=torch.int64),
+            )
+        else:
+            pl = PseudoLabels(dev(r.rigid0), dev(r.free0), None, None, None)
+        return pl, r.timings
+
+
+def _host(t: Tensor, copy: bool) -> Tensor:
+    t = t.detach()
+    return t.to("cpu", copy=True) if copy else t
+
+
+def _samples(pc0, pc1, est_flow, labels0, labels1, names):
+    """[_Sample], batched: a list/tuple of tensors per argument, or one tensor each."""
+    args = (pc0, pc1, est_flow, labels0, labels1)
+    seqs = [isinstance(a, (list, tuple)) for a in args]
+    if not any(seqs):
+        return [_Sample(*args, names)], False
+    for a, is_seq, name in zip(args, seqs, names):
+        if not is_seq:
+            raise TypeError(
+                f"{name}: expected a list of tensors like the other arguments, got {type(a).__name__}"
+            )
+    b = len(pc0)
+    if b == 0:
+        raise ValueError(f"{names[0]}: the batch is empty")
+    for a, name in zip(args, names):
+        if len(a) != b:
+            raise ValueError(f"{name}: has {len(a)} samples, {names[0]} has {b}")
+    samples = [_Sample(*s, tuple(f"{n}[{i}]" for n in names)) for i, s in enumerate(zip(*args))]
+    first = samples[0]
+    for s in samples[1:]:
+        if s.pc0.dtype != first.pc0.dtype:
+            raise TypeError(
+                f"{s.names[0]}: is {s.pc0.dtype}, {first.names[0]} {first.pc0.dtype} (one dtype per batch)"
+            )
+        if s.flow.device != first.flow.device:
+            raise ValueError(
+                f"{s.names[2]}: is on {s.flow.device}, {first.names[2]} on {first.flow.device} (one device per batch)"
+            )
+    return samples, True
+
+
+def _cpu_count() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _vote_all(samples: Sequence[_Sample], opts: dict):
+    """Votes every sample; several at once on threads (the core releases the GIL) that share
+    `num_threads` (0 = all cores). Results do not depend on how threads are shared."""
+    if len(samples) == 1:
+        return [samples[0].vote(opts, opts["num_threads"])]
+    total = opts["num_threads"] or _cpu_count()
+    workers = min(len(samples), total)
+    per_call = max(1, total // workers)
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="rvloss") as pool:
+        return list(pool.map(lambda s: s.vote(opts, per_call), samples))
+
+
+# ---------------------------------------------------------------------------------- the loss
+
+
+def _norm3(v: Tensor) -> Tensor:
+    """Row norms of (N, 3) v summed as (x^2 + y^2) + z^2, as the C++ core sums them."""
+    return (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]).sqrt()
+
+
+def _unit_sum(
+    g_r: Tensor | None,
+    n_r: Tensor,
+    d_r: Tensor,
+    g_f: Tensor | None,
+    n_f: Tensor,
+    d_f: Tensor,
+    inv_n: float,
+) -> Tensor:
+    """inv_n * ((g_r / |d_r|) d_r + (g_f / |d_f|) d_f), a term 0 where its norm is 0."""
+
+    def part(g, n, d):
+        coef = g / n
+        coef.masked_fill_(~(n > 0), 0.0)
+        return coef[:, None] * d
+
+    out = None
+    for g, n, d in ((g_r, n_r, d_r), (g_f, n_f, d_f)):
+        if g is not None:
+            p = part(g, n, d)
+            out = p if out is None else out + p
+    if out is None:
+        out = torch.zeros_like(d_r)
+    return out * inv_n
+
+
+class _Terms(torch.autograd.Function):
+    """(rigid0, free0, rigid1, free1) of flow F0 against fixed pseudo labels, in float64."""
+
+    @staticmethod
+    def forward(ctx, flow, rigid0, free0, rigid1, free1, nn):
+        f = flow.detach().to(torch.float64)
+        d_r0, d_f0 = f - rigid0.to(torch.float64), f - free0.to(torch.float64)
+        n_r0, n_f0 = _norm3(d_r0), _norm3(d_f0)
+        terms = [n_r0.mean(), n_f0.mean()]
+        saved = [d_r0, n_r0, d_f0, n_f0]
+        if nn is not None:
+            f1 = -f[nn]
+            d_r1, d_f1 = f1 - rigid1.to(torch.float64), f1 - free1.to(torch.float64)
+            n_r1, n_f1 = _norm3(d_r1), _norm3(d_f1)
+            terms += [n_r1.mean(), n_f1.mean()]
+            saved += [d_r1, n_r1, d_f1, n_f1, nn]
+        ctx.bidirectional = nn is not None
+        ctx.flow_dtype = flow.dtype
+        ctx.save_for_backward(*saved)
+        return tuple(t.to(rigid0.dtype) for t in terms)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, *grads):
+        if not ctx.needs_input_grad[0]:
+            return (None,) * 6
+        saved = ctx.saved_tensors
+        g = [None if x is None else x.to(torch.float64) for x in grads]
+        d_r0, n_r0, d_f0, n_f0 = saved[:4]
+        grad = _unit_sum(g[0], n_r0, d_r0, g[1], n_f0, d_f0, 1.0 / d_r0.shape[0])
+        if ctx.bidirectional and (g[2] is not None or g[3] is not None):
+            d_r1, n_r1, d_f1, n_f1, nn = saved[4:]
+            g1 = _unit_sum(g[2], n_r1, d_r1, g[3], n_f1, d_f1, 1.0 / d_r1.shape[0])
+            # F1_j = -F0[nn_j]: rows of the backward gradient are subtracted at nn, in j order.
+            idx = (nn[:, None] * 3 + torch.arange(3, device=nn.device)).reshape(-1)
+            grad = grad.contiguous()
+            grad.view(-1).index_add_(0, idx, g1.reshape(-1), alpha=-1)
+        return (grad.to(ctx.flow_dtype), None, None, None, None, None)
+
+
+def pseudo_label_loss(
+    est_flow: Tensor,
+    pseudo_labels: PseudoLabels,
+    *,
+    rigid_weight: float = 1.0,
+    free_weight: float = 1.0,
+) -> tuple[Tensor, dict[str, Tensor]]:
+    """The loss of flow ``est_flow`` (L0, 3) against pseudo labels held fixed.
+
+    Returns ``(loss, terms)``: ``loss = rigid_weight * (rigid0 + rigid1) + free_weight * (free0 +
+    free1)``, a 0-dim tensor of the pseudo labels' dtype, and the terms (``rigid0``, ``free0``,
+    and ``rigid1``, ``free1`` when the labels are bidirectional), differentiable in ``est_flow``.
+    """
+    if not isinstance(pseudo_labels, PseudoLabels):
+        raise TypeError(
+            f"pseudo_labels: expected rvloss.torch.PseudoLabels, got {type(pseudo_labels).__name__}"
+        )
+    if not isinstance(est_flow, Tensor):
+        raise TypeError(f"est_flow: expected a torch.Tensor, got {type(est_flow).__name__}")
+    if est_flow.shape != pseudo_labels.rigid0.shape:
+        raise ValueError(
+            f"est_flow: expected shape {tuple(pseudo_labels.rigid0.shape)}, got {tuple(est_flow.shape)}"
+        )
+    w_r, w_f = _real("rigid_weight", rigid_weight, False), _real("free_weight", free_weight, False)
+    pl = pseudo_labels
+    values = _Terms.apply(est_flow, pl.rigid0, pl.free0, pl.rigid1, pl.free1, pl.nn)
+    names = ("rigid0", "free0", "rigid1", "free1")
+    terms = dict(zip(names, values))
+    loss = w_r * terms["rigid0"] + w_f * terms["free0"]
+    if pl.nn is not None:
+        loss = loss + (w_r * terms["rigid1"] + w_f * terms["free1"])
+    return loss, terms
+
+
+def _run(samples: Sequence[_Sample], batched: bool, opts: dict):
+    voted = _vote_all(samples, opts)
+    losses, terms = [], []
+    for s, (pl, _) in zip(samples, voted):
+        loss, t = pseudo_label_loss(
+            s.flow, pl, rigid_weight=opts["rigid_weight"], free_weight=opts["free_weight"]
+        )
+        losses.append(loss)
+        terms.append(t)
+    if not batched:
+        aux: dict[str, Any] = dict(terms[0])
+        aux["pseudo_labels"], aux["timings"] = voted[0]
+        return losses[0], aux
+    aux = {name: torch.stack([t[name] for t in terms]).mean() for name in terms[0]}
+    aux["pseudo_labels"] = [pl for pl, _ in voted]
+    aux["timings"] = [tm for _, tm in voted]
+    return torch.stack(losses).mean(), aux
+
+
+def rvloss(
+    pc0: Tensor | Sequence[Tensor],
+    pc1: Tensor | Sequence[Tensor],
+    est_flow: Tensor | Sequence[Tensor],
+    labels0: Tensor | Sequence[Tensor],
+    labels1: Tensor | Sequence[Tensor],
+    *,
+    voting_step: float = 0.01,
+    k: int = 10,
+    bidirectional: bool = True,
+    rigid_weight: float = 1.0,
+    free_weight: float = 1.0,
+    num_threads: int = 0,
+) -> tuple[Tensor, dict]:
+    """RVLoss of the predicted flow ``est_flow`` of ``pc0`` towards ``pc1``, differentiable in
+    ``est_flow``.
+
+    Parameters
+    ----------
+    pc0 : (L0, 3) float32 or float64 tensor, or a list of them (a batch)
+        Source cloud, metres (ego-motion compensated, ground removed). No gradient flows to it.
+    pc1 : (L1, 3) tensor of pc0's dtype, or a list
+        Target cloud, metres. No gradient flows to it.
+    est_flow : (L0, 3) tensor of pc0's dtype (float16/bfloat16 is promoted), or a list
+        Predicted flow of pc0, metres.
+    labels0, labels1 : (L0,) and (L1,) integer tensors, or lists
+        Cluster labels of pc0 and pc1: a label >= 0 names a cluster, a negative label makes the
+        point a cluster of its own (HDBSCAN noise). OpenSceneFlow's labels (0 = noise) are
+        mapped by :func:`rvloss.opensceneflow.to_rvloss_labels`.
+    voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
+        As in :func:`rvloss.compute`: the bin width of the vote (m), the candidates per
+        cluster, whether the backward term is added, the weights of the rigid and free-form
+        terms, and the threads (0 = all cores; a batch shares them among its samples).
+
+    All tensors of a sample must be on one device. A batch (lists of equal length B of tensors
+    of different sizes) is voted in parallel threads; its loss and terms are the means of the
+    samples'.
+
+    Returns
+    -------
+    loss : 0-dim tensor of pc0's dtype on est_flow's device
+        ``rigid_weight * (rigid0 + rigid1) + free_weight * (free0 + free1)``.
+    aux : dict
+        ``rigid0``, ``free0`` (and ``rigid1``, ``free1`` when bidirectional): the unweighted
+        terms as 0-dim differentiable tensors; ``pseudo_labels``: :class:`PseudoLabels` (a list
+        for a batch); ``timings``: the core's seconds per stage (a list for a batch).
+
+    Raises
+    ------
+    TypeError
+        A non-tensor, a wrong shape or dtype, clouds of different dtypes; an option of the wrong
+        type. The message starts with the argument's name (``pc0[2]`` in a batch).
+    ValueError
+        Mismatched rows, tensors on different devices, an empty cloud, NaN or inf, a bad option
+        value; the message starts with the argument's name.
+    """
+    opts = _check_options(voting_step, k, bidirectional, rigid_weight, free_weight, num_threads)
+    samples, batched = _samples(
+        pc0, pc1, est_flow, labels0, labels1, ("pc0", "pc1", "est_flow", "labels0", "labels1")
+    )
+    return _run(samples, batched, opts)
+
+
+class RVLoss(nn.Module):
+    """:func:`rvloss` as a module holding its options.
+
+    ``RVLoss(k=10)(pc0, pc1, est_flow, labels0, labels1) -> (loss, aux)``; arguments and
+    results as in :func:`rvloss` (tensors of one sample, or lists of a batch).
+    """
+
+    def __init__(
+        self,
+        *,
+        voting_step: float = 0.01,
+        k: int = 10,
+        bidirectional: bool = True,
+        rigid_weight: float = 1.0,
+        free_weight: float = 1.0,
+        num_threads: int = 0,
+    ):
+        super().__init__()
+        self.options = _check_options(
+            voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
+        )
+
+    def forward(
+        self,
+        pc0: Tensor | Sequence[Tensor],
+        pc1: Tensor | Sequence[Tensor],
+        est_flow: Tensor | Sequence[Tensor],
+        labels0: Tensor | Sequence[Tensor],
+        labels1: Tensor | Sequence[Tensor],
+    ) -> tuple[Tensor, dict]:
+        return rvloss(pc0, pc1, est_flow, labels0, labels1, **self.options)
+
+    def extra_repr(self) -> str:
+        return ", ".join(f"{k}={v!r}" for k, v in self.options.items())

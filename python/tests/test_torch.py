@@ -1,0 +1,462 @@
+"""rvloss.torch: the autograd gradient against the C++ core, finite differences, batches,
+devices, zero copies and errors."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import shutil
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+import rvloss
+import rvloss.torch as rt
+import torch
+from torch_scenes import make_pair, torch_pair
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _devices():
+    """Every device this torch can make tensors on, each computing for real: the CPU, CUDA when
+    present, and torch's lazy-tensor device (TorchScript backend, part of CPU builds too) — a
+    device that is not the CPU, so its tensors take the copy-to-host path."""
+    devs = ["cpu"]
+    if torch.cuda.is_available():
+        devs.append("cuda")
+    try:
+        importlib.import_module("torch._lazy.ts_backend").init()
+    except (ImportError, RuntimeError):  # a torch build without lazy tensors
+        return devs
+    devs.append("lazy")
+    return devs
+
+
+DEVICES = _devices()
+
+
+def grad_of(pc0, pc1, f0, c0, c1, **opt):
+    f = f0.clone().requires_grad_()
+    loss, aux = rt.rvloss(pc0, pc1, f, c0, c1, **opt)
+    loss.backward()
+    return loss, aux, f.grad
+
+
+def core(pc0, pc1, f0, c0, c1, **opt):
+    return rvloss.compute(*(t.numpy() for t in (pc0, pc1, f0, c0, c1)), **opt)
+
+
+# ------------------------------------------------------------------ gradient = the C++ grad
+
+
+@pytest.mark.parametrize("bidirectional", [True, False])
+@pytest.mark.parametrize("weights", [(1.0, 1.0), (0.7, 1.3)])
+def test_grad_equals_compute_grad(bidirectional, weights):
+    pair = torch_pair(1500, 1)
+    opt = {"bidirectional": bidirectional, "rigid_weight": weights[0], "free_weight": weights[1]}
+    loss, aux, g = grad_of(*pair, **opt)
+    r = core(*pair, **opt)
+    assert np.max(np.abs(g.numpy() - r.grad)) <= 1e-6
+    # Same float64 operations in the same order as the core.
+    assert np.array_equal(g.numpy(), r.grad)
+    assert loss.dtype == torch.float64
+    assert loss.item() == pytest.approx(r.loss, rel=1e-12, abs=1e-15)
+    pl = aux["pseudo_labels"]
+    assert np.array_equal(pl.rigid0.numpy(), r.rigid0)
+    assert np.array_equal(pl.free0.numpy(), r.free0)
+    if bidirectional:
+        assert np.array_equal(pl.rigid1.numpy(), r.rigid1)
+        assert np.array_equal(pl.free1.numpy(), r.free1)
+        assert np.array_equal(pl.nn.numpy(), r.nn)
+        assert set(aux) >= {"rigid0", "free0", "rigid1", "free1"}
+    else:
+        assert pl.rigid1 is None and pl.nn is None
+        assert "rigid1" not in aux and "free1" not in aux
+    w_r, w_f = weights
+    expect = w_r * aux["rigid0"] + w_f * aux["free0"]
+    if bidirectional:
+        expect = expect + w_r * aux["rigid1"] + w_f * aux["free1"]
+    assert loss.item() == pytest.approx(expect.item(), rel=1e-15)
+
+
+def test_grad_equals_compute_grad_float32():
+    pair = torch_pair(1200, 2, dtype=torch.float32)
+    loss, aux, g = grad_of(*pair)
+    r = core(*pair)
+    assert g.dtype == torch.float32 and loss.dtype == torch.float32
+    assert r.grad.dtype == np.float32
+    assert np.max(np.abs(g.numpy() - r.grad)) <= 1e-6
+    assert loss.item() == pytest.approx(r.loss, rel=1e-6)
+    assert np.array_equal(aux["pseudo_labels"].rigid0.numpy(), r.rigid0)
+
+
+def _dump_tool():
+    build = os.environ.get("RVLOSS_BUILD_DIR", os.path.join(ROOT, "build", "release"))
+    tool = os.path.join(build, "tests", "rvloss_dump")
+    if not os.path.isfile(tool):
+        tool = shutil.which("rvloss_dump") or tool
+    return tool
+
+
+def test_grad_equals_rvloss_dump(tmp_path):
+    tool = _dump_tool()
+    assert os.path.isfile(tool), f"{tool} not built: run scripts/test.sh (or set RVLOSS_BUILD_DIR)"
+    P0, P1, F0, c0, c1 = make_pair(2000, 3)
+    for name, a in {"P0": P0, "P1": P1, "F0": F0, "c0": c0, "c1": c1}.items():
+        np.save(tmp_path / f"{name}.npy", a)
+    out = tmp_path / "out"
+    out.mkdir()
+    subprocess.run([tool, "compute", str(tmp_path), str(out)], check=True, capture_output=True)
+    pair = [torch.from_numpy(a) for a in (P0, P1, F0, c0, c1)]
+    loss, aux, g = grad_of(*pair)
+    grad = np.load(out / "grad.npy")
+    assert np.max(np.abs(g.numpy() - grad)) <= 1e-6
+    assert np.array_equal(g.numpy(), grad)
+    assert loss.item() == pytest.approx(float(np.load(out / "loss.npy")[0]), rel=1e-12)
+    assert np.array_equal(aux["pseudo_labels"].rigid1.numpy(), np.load(out / "rigid1.npy"))
+    assert np.array_equal(aux["pseudo_labels"].nn.numpy(), np.load(out / "nn.npy").ravel())
+
+
+# ------------------------------------------------------------------ finite differences
+
+
+@pytest.mark.parametrize("bidirectional", [True, False])
+def test_grad_matches_central_differences(bidirectional):
+    pc0, pc1, f0, c0, c1 = torch_pair(600, 4)
+    w = {"rigid_weight": 0.8, "free_weight": 1.1}
+    _, aux, g = grad_of(pc0, pc1, f0, c0, c1, bidirectional=bidirectional, **w)
+    pl = aux["pseudo_labels"]
+
+    def loss_at(f):
+        with torch.no_grad():
+            return rt.pseudo_label_loss(f, pl, **w)[0].item()
+
+    rng = np.random.default_rng(0)
+    rows = list(rng.choice(pc0.shape[0], 25, replace=False))
+    if bidirectional:  # rows that carry points of pc1 back, so the backward term moves too
+        rows += list(np.unique(pl.nn.numpy())[:10])
+    h = 1e-6
+    checked = 0
+    for i in rows:
+        d = [(f0[i] - pl.rigid0[i]).norm(), (f0[i] - pl.free0[i]).norm()]
+        if bidirectional:
+            j = pl.nn == i
+            f1 = -f0[i]
+            d += [(f1 - pl.rigid1[j]).norm(dim=1), (f1 - pl.free1[j]).norm(dim=1)]
+        if min(float(x.min()) if x.dim() else float(x) for x in d if x.numel()) < 1e-4:
+            continue  # |.| is not differentiable at 0: stay away from it
+        for a in range(3):
+            fp, fm = f0.clone(), f0.clone()
+            fp[i, a] += h
+            fm[i, a] -= h
+            fd = (loss_at(fp) - loss_at(fm)) / (2 * h)
+            assert fd == pytest.approx(g[i, a].item(), abs=1e-7), (i, a)
+            checked += 1
+    assert checked >= 60
+
+
+# ------------------------------------------------------------------ zero residuals
+
+
+def _exact_translation_pair(bidirectional_labels=True):
+    """P1 = P0 + t with dyadic coordinates, t a multiple of the step: every pseudo label is
+    exactly t and every residual exactly 0."""
+    rng = np.random.default_rng(5)
+    P0 = rng.integers(-4000, 4000, size=(400, 3)) / 64.0
+    P0 = np.unique(P0, axis=0)
+    t = np.array([0.5, -0.25, 0.0])
+    P1 = P0 + t
+    c = np.zeros(len(P0), np.int32)
+    c[::7] = -1
+    F0 = np.tile(t, (len(P0), 1))
+    return [torch.from_numpy(a) for a in (P0, P1, F0, c, c.copy())]
+
+
+def test_zero_residual_gives_zero_grad_not_nan():
+    pc0, pc1, f0, c0, c1 = _exact_translation_pair()
+    opt = {"voting_step": 0.25}
+    loss, aux, g = grad_of(pc0, pc1, f0, c0, c1, **opt)
+    assert loss.item() == 0.0
+    assert all(aux[k].item() == 0.0 for k in ("rigid0", "free0", "rigid1", "free1"))
+    assert torch.isfinite(g).all() and (g == 0).all()
+    assert np.array_equal(g.numpy(), core(pc0, pc1, f0, c0, c1, **opt).grad)
+
+
+def test_some_zero_residuals_fixed_labels():
+    pc0, pc1, f0, c0, c1 = torch_pair(500, 6)
+    _, aux, _ = grad_of(pc0, pc1, f0, c0, c1)
+    pl = aux["pseudo_labels"]
+    f = f0.clone()
+    f[::2] = pl.rigid0[::2]  # rigid residual exactly 0 on even rows
+    f[1::4] = pl.free0[1::4]  # free-form residual exactly 0 on some odd rows
+    f.requires_grad_()
+    loss, terms = rt.pseudo_label_loss(f, pl)
+    loss.backward()
+    assert torch.isfinite(f.grad).all()
+
+    def unit(v):
+        n = np.sqrt((v * v).sum(1, keepdims=True))
+        return np.where(n > 0, v / np.where(n > 0, n, 1), 0.0)
+
+    F = f.detach().numpy()
+    expect = (unit(F - pl.rigid0.numpy()) + unit(F - pl.free0.numpy())) / len(F)
+    F1 = -F[pl.nn.numpy()]
+    g1 = (unit(F1 - pl.rigid1.numpy()) + unit(F1 - pl.free1.numpy())) / len(F1)
+    for d in range(3):
+        expect[:, d] -= np.bincount(pl.nn.numpy(), weights=g1[:, d], minlength=len(F))
+    assert np.allclose(f.grad.numpy(), expect, rtol=1e-12, atol=1e-15)
+    assert terms["rigid0"].item() == pytest.approx(
+        np.sqrt(((F - pl.rigid0.numpy()) ** 2).sum(1)).mean(), rel=1e-12
+    )
+
+
+# ------------------------------------------------------------------ batches
+
+
+def test_batch_is_the_mean_of_single_calls():
+    samples = [torch_pair(n, 10 + n) for n in (700, 1100, 400)]
+    singles = [grad_of(*s) for s in samples]
+    flows = [s[2].clone().requires_grad_() for s in samples]
+    cols = [list(x) for x in zip(*samples)]
+    loss, aux = rt.rvloss(cols[0], cols[1], flows, cols[3], cols[4], num_threads=3)
+    loss.backward()
+    assert loss.item() == pytest.approx(np.mean([s[0].item() for s in singles]), rel=1e-14)
+    for name in ("rigid0", "free0", "rigid1", "free1"):
+        assert aux[name].item() == pytest.approx(
+            np.mean([s[1][name].item() for s in singles]), rel=1e-14
+        )
+    for f, (_, a, g) in zip(flows, singles):
+        assert torch.max(torch.abs(f.grad - g / 3)).item() <= 1e-15 * torch.max(torch.abs(g)).item()
+    for pl, (_, a, _) in zip(aux["pseudo_labels"], singles):
+        for x, y in zip(pl, a["pseudo_labels"]):
+            assert torch.equal(x, y)
+    assert len(aux["timings"]) == 3
+
+
+def test_batch_does_not_depend_on_threads():
+    samples = [torch_pair(n, 20 + n) for n in (300, 500, 450, 350)]
+    cols = [list(x) for x in zip(*samples)]
+    results = []
+    for threads in (1, 2, 0):
+        flows = [f.clone().requires_grad_() for f in cols[2]]
+        loss, _ = rt.rvloss(cols[0], cols[1], flows, cols[3], cols[4], num_threads=threads)
+        loss.backward()
+        results.append((loss.item(), [f.grad for f in flows]))
+    for loss, grads in results[1:]:
+        assert loss == results[0][0]
+        assert all(torch.equal(a, b) for a, b in zip(grads, results[0][1]))
+
+
+def test_batch_samples_run_in_parallel_threads(monkeypatch):
+    seen, lock = set(), threading.Lock()
+    real = rt._core.compute
+
+    def spy(*args, **kw):
+        with lock:
+            seen.add(threading.get_ident())
+        return real(*args, **kw)
+
+    monkeypatch.setattr(rt._core, "compute", spy)
+    samples = [torch_pair(n, 30 + n) for n in (300, 400, 500)]
+    cols = [list(x) for x in zip(*samples)]
+    rt.rvloss(*cols, num_threads=3)
+    assert threading.get_ident() not in seen and len(seen) >= 2
+
+
+def test_tuple_batch_and_module():
+    samples = [torch_pair(n, 40 + n) for n in (300, 420)]
+    cols = [tuple(x) for x in zip(*samples)]
+    module = rt.RVLoss(k=5, rigid_weight=0.5)
+    assert "k=5" in repr(module) and "rigid_weight=0.5" in repr(module)
+    a, _ = module(*cols)
+    b, _ = rt.rvloss(*[list(c) for c in cols], k=5, rigid_weight=0.5)
+    assert a.item() == b.item()
+    c, _ = module(*samples[0])
+    d, _ = rt.rvloss(*samples[0], k=5, rigid_weight=0.5)
+    assert c.item() == d.item()
+
+
+# ------------------------------------------------------------------ devices and copies
+
+
+@pytest.mark.parametrize("path", DEVICES + ["forced-host-copy"])
+def test_devices(path, monkeypatch):
+    pair = torch_pair(800, 7)
+    loss_cpu, _aux_cpu, g_cpu = grad_of(*pair)
+    if path == "forced-host-copy":
+        monkeypatch.setattr(rt, "_force_host_copy", True)
+        device = "cpu"
+    else:
+        device = path
+    copies = []
+    real = rt._core.compute
+
+    def spy(p0, p1, f0, c0, c1, **kw):
+        copies.append([a.data_ptr() for a in (p0, p1, f0)])
+        assert all(a.device.type == "cpu" for a in (p0, p1, f0, c0, c1))
+        return real(p0, p1, f0, c0, c1, **kw)
+
+    monkeypatch.setattr(rt._core, "compute", spy)
+    pc0, pc1, f0, c0, c1 = (t.to(device) for t in pair)
+    f = f0.clone().requires_grad_()
+    loss, aux = rt.rvloss(pc0, pc1, f, c0, c1)
+    loss.backward()
+    assert loss.device.type == f.grad.device.type == torch.device(device).type
+    assert all(t.device.type == torch.device(device).type for t in aux["pseudo_labels"])
+    assert torch.equal(f.grad.cpu(), g_cpu)
+    assert loss.item() == loss_cpu.item()
+    inputs = [pc0, pc1, f]
+    if path == "cpu":  # read in place: the core sees the caller's memory
+        assert copies == [[t.data_ptr() for t in inputs]]
+    elif path == "forced-host-copy":
+        assert all(a != t.data_ptr() for a, t in zip(copies[0], inputs))
+
+
+def test_cpu_inputs_are_not_copied():
+    if not hasattr(rvloss._core, "_input_copies"):
+        pytest.fail("rvloss._core._input_copies (the zero-copy debug hook) is missing")
+    pair = torch_pair(500, 8)
+    before = rvloss._core._input_copies()
+    grad_of(*pair)
+    grad_of(*(t.to(torch.float32) if t.is_floating_point() else t for t in pair))
+    assert rvloss._core._input_copies() == before
+
+
+def test_half_precision_flow():
+    pc0, pc1, f0, c0, c1 = torch_pair(600, 9, dtype=torch.float32)
+    f16 = f0.to(torch.float16)
+    loss, _, g = grad_of(pc0, pc1, f16, c0, c1)
+    ref_loss, _, ref_g = grad_of(pc0, pc1, f16.to(torch.float32), c0, c1)
+    assert loss.dtype == torch.float32 and g.dtype == torch.float16
+    assert loss.item() == ref_loss.item()
+    assert torch.equal(g, ref_g.to(torch.float16))
+
+
+def test_no_grad_and_flow_without_grad():
+    pair = torch_pair(300, 11)
+    loss, _ = rt.rvloss(*pair)
+    assert not loss.requires_grad
+    with torch.no_grad():
+        f = pair[2].clone().requires_grad_()
+        loss2, _ = rt.rvloss(*pair[:2], f, *pair[3:])
+    assert loss2.item() == loss.item() and not loss2.requires_grad
+
+
+# ------------------------------------------------------------------ errors
+
+
+def _bad(**changes):
+    pc0, pc1, f0, c0, c1 = torch_pair(200, 12)
+    args = {"pc0": pc0, "pc1": pc1, "est_flow": f0, "labels0": c0, "labels1": c1}
+    opts = {}
+    for k, v in changes.items():
+        (args if k in args else opts)[k] = v(args[k]) if callable(v) and k in args else v
+    return args, opts
+
+
+def _nan_row(t):
+    t = t.clone()
+    t[5, 1] = float("nan")
+    return t
+
+
+def _inf_row(t):
+    t = t.clone()
+    t[3, 0] = float("inf")
+    return t
+
+
+ERRORS = [
+    ({"pc0": lambda t: t.numpy()}, TypeError, "pc0"),
+    ({"pc0": lambda t: t[:, :2]}, TypeError, "pc0"),
+    ({"pc1": lambda t: t[None]}, TypeError, "pc1"),
+    ({"pc0": lambda t: t.to(torch.int64)}, TypeError, "pc0"),
+    ({"pc1": lambda t: t.to(torch.float32)}, TypeError, "pc0, pc1"),
+    ({"est_flow": lambda t: t.to(torch.float32)}, TypeError, "est_flow"),
+    ({"est_flow": lambda t: t[:-1]}, ValueError, "est_flow"),
+    ({"est_flow": lambda t: t.tolist()}, TypeError, "est_flow"),
+    ({"labels0": lambda t: t.to(torch.float32)}, TypeError, "labels0"),
+    ({"labels0": lambda t: t.to(torch.bool)}, TypeError, "labels0"),
+    ({"labels0": lambda t: t[:, None]}, TypeError, "labels0"),
+    ({"labels1": lambda t: t[1:]}, ValueError, "labels1"),
+    ({"labels1": lambda t: t.to(torch.int64) * 2**40}, ValueError, "labels1"),
+    ({"pc0": _nan_row}, ValueError, "pc0"),
+    ({"est_flow": _inf_row}, ValueError, "est_flow"),
+    ({"pc1": lambda t: t[:0], "labels1": lambda t: t[:0]}, ValueError, "pc1"),
+    ({"pc0": lambda t: t.to("meta")}, ValueError, "pc0"),
+    ({"voting_step": 0.0}, ValueError, "voting_step"),
+    ({"voting_step": float("nan")}, ValueError, "voting_step"),
+    ({"voting_step": "0.01"}, TypeError, "voting_step"),
+    ({"voting_step": 1e-12}, ValueError, "voting_step"),
+    ({"k": 0}, ValueError, "k"),
+    ({"k": -3}, ValueError, "k"),
+    ({"k": 2.5}, TypeError, "k"),
+    ({"bidirectional": "yes"}, TypeError, "bidirectional"),
+    ({"rigid_weight": -1.0}, ValueError, "rigid_weight"),
+    ({"free_weight": float("inf")}, ValueError, "free_weight"),
+    ({"num_threads": -1}, ValueError, "num_threads"),
+    ({"num_threads": True}, TypeError, "num_threads"),
+]
+
+
+@pytest.mark.parametrize("changes, error, name", ERRORS)
+def test_bad_input_is_a_named_error(changes, error, name):
+    args, opts = _bad(**changes)
+    with pytest.raises(error) as e:
+        rt.rvloss(**args, **opts)
+    assert str(e.value).startswith(name + ":"), str(e.value)
+
+
+BATCH_ERRORS = [
+    (lambda c: [c[0], c[1], c[2], c[3], c[4][0]], TypeError, "labels1"),
+    (lambda c: [c[0], c[1][:2], c[2], c[3], c[4]], ValueError, "pc1"),
+    (lambda c: [[], [], [], [], []], ValueError, "pc0"),
+    (
+        lambda c: [c[0], c[1], [c[2][0], c[2][1][:-1], c[2][2]], c[3], c[4]],
+        ValueError,
+        "est_flow[1]",
+    ),
+    (
+        lambda c: [c[0], c[1], c[2], c[3], [c[4][0], c[4][1], c[4][2].float()]],
+        TypeError,
+        "labels1[2]",
+    ),
+    (lambda c: [[c[0][0], _nan_row(c[0][1]), c[0][2]], *c[1:]], ValueError, "pc0[1]"),
+    (
+        lambda c: [[t.float() if i == 1 else t for i, t in enumerate(x)] for x in c[:3]] + c[3:],
+        TypeError,
+        "pc0[1]",
+    ),
+]
+
+
+@pytest.mark.parametrize("make, error, name", BATCH_ERRORS)
+def test_bad_batch_is_a_named_error(make, error, name):
+    samples = [torch_pair(n, 50 + n) for n in (200, 300, 250)]
+    cols = [list(x) for x in zip(*samples)]
+    with pytest.raises(error) as e:
+        rt.rvloss(*make(cols))
+    assert str(e.value).startswith(name), str(e.value)
+
+
+def test_module_checks_options_when_built():
+    with pytest.raises(ValueError, match="^k:"):
+        rt.RVLoss(k=0)
+    with pytest.raises(TypeError, match="^voting_step:"):
+        rt.RVLoss(voting_step=None)
+    with pytest.raises(TypeError):
+        rt.RVLoss(step=0.1)
+
+
+def test_pseudo_label_loss_errors():
+    pair = torch_pair(200, 13)
+    _, aux, _ = grad_of(*pair)
+    pl = aux["pseudo_labels"]
+    with pytest.raises(TypeError, match="^pseudo_labels:"):
+        rt.pseudo_label_loss(pair[2], tuple(pl))
+    with pytest.raises(ValueError, match="^est_flow:"):
+        rt.pseudo_label_loss(pair[2][:-1], pl)
+    with pytest.raises(ValueError, match="^free_weight:"):
+        rt.pseudo_label_loss(pair[2], pl, free_weight=-2)
