@@ -12,7 +12,9 @@ listing's other departures from the contract (docs/semantics.md), so its pseudo 
 rvloss's; only time and memory are compared.
 
 For each of --sizes it writes the benchmark's synthetic pair (`rvloss_dump scene N 1`, DBSCAN
-clusters, guidance = ground truth + 0.1 m noise), and times one direction (forward loss,
+clusters, guidance = ground truth + 0.1 m noise) and, with --av2, a pair of N random points of
+each ground-removed av2-demo cloud (ICP-Flow's estimate as guidance, HDBSCAN clusters of the
+subsample with the OpenSceneFlow preset), and times one direction (forward loss,
 `bidirectional=False`), forward and backward, float32, --threads threads for both (torch's
 intra-op threads and rvloss's num_threads): rvloss, median of --repeat calls; the port, median
 of --peer-repeat calls. Each measurement runs in a fresh process; its peak memory is the peak
@@ -20,6 +22,7 @@ resident set size during the calls less the resident size just before them (the 
 through /proc/self/clear_refs), so imports and inputs are not counted. Prints a markdown table.
 
 usage: paper_listing_torch.py --build BUILD_DIR [--sizes 10000,20000,38000] [--threads 2]
+                              [--av2 ../shared/data/av2-demo] [--nn cdist|kdtree]
 """
 
 import argparse
@@ -31,7 +34,7 @@ import sys
 import tempfile
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+GRID_BYTES = []  # the size of each vote grid the port allocates, for the report
 
 
 # ---- the port of the listing ----------------------------------------------------------------
@@ -64,6 +67,7 @@ def grf(P, Q, F, c, delta, k, nn):
     by = torch.arange(M[:, 1].min().item(), M[:, 1].max().item(), delta, dtype=M.dtype)
     m, n = bx.numel(), by.numel()
     V = torch.zeros(c_max, m, n)
+    GRID_BYTES.append(V.numel() * V.element_size())
     vx = torch.bucketize(M[:, 0], bx).clamp_(max=m - 1)
     vy = torch.bucketize(M[:, 1], by).clamp_(max=n - 1)
     V.index_put_((c, vx, vy), torch.ones(c.shape[0]), accumulate=True)
@@ -164,10 +168,50 @@ def measure(method, indir, args, repeat):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def synthetic_pair(build, n, indir):
+    subprocess.run(
+        [os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1", indir],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+
+
+def av2_pair(build, data, n, indir):
+    """n random points (seed 0) of each ground-removed av2-demo cloud, estimate0 as guidance,
+    HDBSCAN clusters (OpenSceneFlow preset) of each subsample."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    keep0 = np.load(os.path.join(data, "ground0.npy")) == 0
+    keep1 = np.load(os.path.join(data, "ground1.npy")) == 0
+    P0 = np.load(os.path.join(data, "pc0.npy"))[keep0]
+    F0 = np.load(os.path.join(data, "estimate0.npy"))[keep0]
+    P1 = np.load(os.path.join(data, "pc1.npy"))[keep1]
+    i0 = np.sort(rng.choice(len(P0), min(n, len(P0)), replace=False))
+    i1 = np.sort(rng.choice(len(P1), min(n, len(P1)), replace=False))
+    for name, a in (("P0", P0[i0]), ("P1", P1[i1]), ("F0", F0[i0])):
+        np.save(os.path.join(indir, name + ".npy"), a.astype(np.float64))
+    for c in (0, 1):
+        subprocess.run(
+            [
+                os.path.join(build, "tests", "hdbscan_dump"),
+                os.path.join(indir, f"P{c}.npy"),
+                os.path.join(indir, f"c{c}.npy"),
+                "--preset",
+                "opensceneflow",
+            ],
+            check=True,
+            capture_output=True,
+        )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--build", help="build folder with tests/rvloss_dump")
+    ap.add_argument("--build", help="build folder with tests/rvloss_dump (and tests/hdbscan_dump)")
     ap.add_argument("--sizes", default="10000,20000,38000")
+    ap.add_argument(
+        "--av2", help="also subsamples of this pair (laid out like shared/data/av2-demo)"
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=5, help="rvloss calls per size (median)")
     ap.add_argument("--peer-repeat", type=int, default=1, help="port calls per size (median)")
@@ -180,32 +224,39 @@ def main():
         return child(args)
     if not args.build:
         ap.error("--build is required")
-    print(f"threads={args.threads}, float32, one direction, forward + backward, port NN: {args.nn}")
-    print(
-        "| points L0 | L1 | clusters | rvloss (s) | port (s) | speed-up | rvloss peak (MiB) | port peak (MiB) | memory ratio |"
-    )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     import numpy as np
+    import torch
 
+    print(
+        f"threads={args.threads}, float32, one direction, forward + backward, port NN: {args.nn}"
+        f" (blocks of {args.block_mib} MiB); torch {torch.__version__}"
+    )
+    print(
+        "| pair | L0 | L1 | clusters of P0 | port vote grid, stage 2 (MiB) | rvloss (s) | port (s) | "
+        "speed-up | rvloss peak (MiB) | port peak (MiB) | memory ratio |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    scenes = [("synthetic", None)] + ([("av2-demo subsample", args.av2)] if args.av2 else [])
     with tempfile.TemporaryDirectory(prefix="rvloss_listing_") as root:
-        for n in (int(s) for s in args.sizes.split(",") if s):
-            indir = os.path.join(root, str(n))
-            os.mkdir(indir)
-            subprocess.run(
-                [os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(n), "1", indir],
-                check=True,
-                stdout=subprocess.DEVNULL,
-            )
-            c0 = np.load(os.path.join(indir, "c0.npy"))
-            L1 = np.load(os.path.join(indir, "P1.npy"), mmap_mode="r").shape[0]
-            r = measure("rvloss", indir, args, args.repeat)
-            p = measure("listing", indir, args, args.peer_repeat)
-            print(
-                f"| {c0.shape[0]} | {L1} | {int(c0.max()) + 1} | {r['seconds']:.4f} | {p['seconds']:.2f} | "
-                f"{p['seconds'] / r['seconds']:.0f}x | {r['peak_mib']:.1f} | {p['peak_mib']:.0f} | "
-                f"{p['peak_mib'] / max(r['peak_mib'], 1e-9):.0f}x |",
-                flush=True,
-            )
+        for scene, data in scenes:
+            for n in (int(s) for s in args.sizes.split(",") if s):
+                indir = os.path.join(root, f"{scene[:3]}{n}")
+                os.mkdir(indir)
+                if data:
+                    av2_pair(args.build, data, n, indir)
+                else:
+                    synthetic_pair(args.build, n, indir)
+                c0 = np.load(os.path.join(indir, "c0.npy"))
+                L1 = np.load(os.path.join(indir, "P1.npy"), mmap_mode="r").shape[0]
+                r = measure("rvloss", indir, args, args.repeat)
+                p = measure("listing", indir, args, args.peer_repeat)
+                print(
+                    f"| {scene} | {c0.shape[0]} | {L1} | {int(c0.max()) + 1} | {p['grid_mib']:.0f} | "
+                    f"{r['seconds']:.4f} | {p['seconds']:.2f} | {p['seconds'] / r['seconds']:.0f}x | "
+                    f"{r['peak_mib']:.1f} | {p['peak_mib']:.0f} | "
+                    f"{p['peak_mib'] / max(r['peak_mib'], 1e-9):.0f}x |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -71,7 +71,9 @@ class PseudoLabels(NamedTuple):
 
 
 def _real(name: str, v: Any, positive: bool) -> float:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+    if type(v) is not float and (  # the common case without the slow ABC check
+        isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real)
+    ):
         raise TypeError(f"{name}: expected a real number, got {type(v).__name__}")
     v = float(v)
     if not math.isfinite(v) or (v <= 0 if positive else v < 0):
@@ -80,7 +82,9 @@ def _real(name: str, v: Any, positive: bool) -> float:
 
 
 def _integer(name: str, v: Any, low: int) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+    if type(v) is not int and (
+        isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral)
+    ):
         raise TypeError(f"{name}: expected an int, got {type(v).__name__}")
     if v < low:
         raise ValueError(f"{name}: must be >= {low}, got {v}")
@@ -172,17 +176,29 @@ class _Sample:
             t = torch.from_numpy(a)
             return t.to(device, copy=True) if copy else t
 
+        h = [torch.from_numpy(a) for a in (r.rigid0, r.free0)]
+        terms = [_mean_norm(f0, h[0]), _mean_norm(f0, h[1])]
         if opts["bidirectional"]:
-            pl = PseudoLabels(
-                dev(r.rigid0),
-                dev(r.free0),
-                dev(r.rigid1),
-                dev(r.free1),
-                torch.from_numpy(r.nn).to(device=device, dtype=torch.int64),
-            )
+            h1 = [torch.from_numpy(a) for a in (r.flow1, r.rigid1, r.free1)]
+            terms += [_mean_norm(h1[0], h1[1]), _mean_norm(h1[0], h1[2])]
+            nn = torch.from_numpy(r.nn).to(device=device, dtype=torch.int64)
+            pl = PseudoLabels(dev(r.rigid0), dev(r.free0), dev(r.rigid1), dev(r.free1), nn)
         else:
             pl = PseudoLabels(dev(r.rigid0), dev(r.free0), None, None, None)
-        return pl, r.timings
+        return _Voted(
+            pl, r.timings, float(r.loss), [float(t) for t in terms], torch.from_numpy(r.grad)
+        )
+
+
+class _Voted:
+    """What the vote of one sample gives the loss: pseudo labels on the flow's device, the core's
+    timings, loss and gradient (on the host), and the unweighted term values."""
+
+    __slots__ = ("grad", "loss", "pseudo_labels", "terms", "timings")
+
+    def __init__(self, pseudo_labels, timings, loss, terms, grad):
+        self.pseudo_labels, self.timings, self.loss = pseudo_labels, timings, loss
+        self.terms, self.grad = terms, grad
 
 
 def _host(t: Tensor, copy: bool) -> Tensor:
@@ -193,13 +209,12 @@ def _host(t: Tensor, copy: bool) -> Tensor:
 def _samples(pc0, pc1, est_flow, labels0, labels1, names):
     """[_Sample], batched: a list/tuple of tensors per argument, or one tensor each."""
     args = (pc0, pc1, est_flow, labels0, labels1)
-    seqs = [isinstance(a, (list, tuple)) for a in args]
-    if not any(seqs):
+    if not isinstance(pc0, (list, tuple)):  # one sample: _Sample names any non-tensor
         return [_Sample(*args, names)], False
-    for a, is_seq, name in zip(args, seqs, names):
-        if not is_seq:
+    for a, name in zip(args, names):
+        if not isinstance(a, (list, tuple)):
             raise TypeError(
-                f"{name}: expected a list of tensors like the other arguments, got {type(a).__name__}"
+                f"{name}: expected a list of tensors like {names[0]}, got {type(a).__name__}"
             )
     b = len(pc0)
     if b == 0:
@@ -248,70 +263,115 @@ def _norm3(v: Tensor) -> Tensor:
     return (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]).sqrt()
 
 
-def _unit_sum(
-    g_r: Tensor | None,
-    n_r: Tensor,
-    d_r: Tensor,
-    g_f: Tensor | None,
-    n_f: Tensor,
-    d_f: Tensor,
-    inv_n: float,
-) -> Tensor:
-    """inv_n * ((g_r / |d_r|) d_r + (g_f / |d_f|) d_f), a term 0 where its norm is 0."""
+def _mean_norm(a: Tensor, b: Tensor) -> Tensor:
+    """mean_i |a_i - b_i| of (N, 3) tensors as a float64 0-dim tensor, column by column (no
+    reduction over rows of 3, no (N, 3) temporaries)."""
+    s = None
+    for c in range(3):
+        d = a[:, c].to(torch.float64) - b[:, c].to(torch.float64)
+        d.mul_(d)
+        s = d if s is None else s.add_(d)
+    return s.sqrt_().mean()
 
-    def part(g, n, d):
-        coef = g / n
-        coef.masked_fill_(~(n > 0), 0.0)
-        return coef[:, None] * d
 
+def _unit_sum(g_r: Tensor | None, d_r: Tensor, g_f: Tensor | None, d_f: Tensor, inv_n: float):
+    """inv_n * ((g_r / |d_r|) d_r + (g_f / |d_f|) d_f), each part 0 where its norm is 0 (the
+    core's u(0) = 0); float64 like d_r and d_f."""
     out = None
-    for g, n, d in ((g_r, n_r, d_r), (g_f, n_f, d_f)):
+    for g, d in ((g_r, d_r), (g_f, d_f)):
         if g is not None:
-            p = part(g, n, d)
+            n = _norm3(d)
+            coef = g.to(torch.float64) / n
+            coef.masked_fill_(~(n > 0), 0.0)
+            p = coef[:, None] * d
             out = p if out is None else out + p
-    if out is None:
-        out = torch.zeros_like(d_r)
-    return out * inv_n
+    return torch.zeros_like(d_r) if out is None else out * inv_n
+
+
+def _terms_grad(flow: Tensor, pl: PseudoLabels, g: Sequence[Tensor | None]) -> Tensor:
+    """d/dflow of g . (rigid0, free0, rigid1, free1), float64, with the labels held fixed."""
+    f = flow.detach().to(torch.float64)
+    grad = _unit_sum(
+        g[0],
+        f - pl.rigid0.to(torch.float64),
+        g[1],
+        f - pl.free0.to(torch.float64),
+        1.0 / f.shape[0],
+    )
+    if pl.nn is not None and (g[2] is not None or g[3] is not None):
+        f1 = -f[pl.nn]
+        g1 = _unit_sum(
+            g[2],
+            f1 - pl.rigid1.to(torch.float64),
+            g[3],
+            f1 - pl.free1.to(torch.float64),
+            1.0 / f1.shape[0],
+        )
+        # F1_j = -F0[nn_j]: rows of the backward gradient are subtracted at nn, in j order.
+        idx = (pl.nn[:, None] * 3 + torch.arange(3, device=pl.nn.device)).reshape(-1)
+        grad = grad.contiguous()
+        grad.view(-1).index_add_(0, idx, g1.reshape(-1), alpha=-1)
+    return grad
+
+
+def _scalars(values, like: Tensor, dtype) -> tuple[Tensor, ...]:
+    return tuple(torch.tensor(v, dtype=dtype, device=like.device) for v in values)
 
 
 class _Terms(torch.autograd.Function):
-    """(rigid0, free0, rigid1, free1) of flow F0 against fixed pseudo labels, in float64."""
+    """(rigid0, free0[, rigid1, free1]) of a flow against fixed pseudo labels."""
 
     @staticmethod
-    def forward(ctx, flow, rigid0, free0, rigid1, free1, nn):
-        f = flow.detach().to(torch.float64)
-        d_r0, d_f0 = f - rigid0.to(torch.float64), f - free0.to(torch.float64)
-        n_r0, n_f0 = _norm3(d_r0), _norm3(d_f0)
-        terms = [n_r0.mean(), n_f0.mean()]
-        saved = [d_r0, n_r0, d_f0, n_f0]
-        if nn is not None:
-            f1 = -f[nn]
-            d_r1, d_f1 = f1 - rigid1.to(torch.float64), f1 - free1.to(torch.float64)
-            n_r1, n_f1 = _norm3(d_r1), _norm3(d_f1)
-            terms += [n_r1.mean(), n_f1.mean()]
-            saved += [d_r1, n_r1, d_f1, n_f1, nn]
-        ctx.bidirectional = nn is not None
-        ctx.flow_dtype = flow.dtype
-        ctx.save_for_backward(*saved)
-        return tuple(t.to(rigid0.dtype) for t in terms)
+    def forward(ctx, flow, pl):
+        f1 = None if pl.nn is None else -flow.detach()[pl.nn]
+        values = [_mean_norm(flow.detach(), pl.rigid0), _mean_norm(flow.detach(), pl.free0)]
+        if f1 is not None:
+            values += [_mean_norm(f1, pl.rigid1), _mean_norm(f1, pl.free1)]
+        ctx.set_materialize_grads(False)
+        ctx.pl = pl
+        ctx.save_for_backward(flow)
+        return tuple(v.to(pl.rigid0.dtype) for v in values)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, *grads):
+        if not ctx.needs_input_grad[0] or all(g is None for g in grads):
+            return None, None
+        (flow,) = ctx.saved_tensors
+        return _terms_grad(flow, ctx.pl, list(grads) + [None] * (4 - len(grads))).to(
+            flow.dtype
+        ), None
+
+
+class _VotedLoss(torch.autograd.Function):
+    """(loss, rigid0, free0[, rigid1, free1]) of a voted sample. The loss's gradient is the
+    core's; the terms' gradients are formed from the pseudo labels only where they are used."""
+
+    @staticmethod
+    def forward(ctx, flow, voted):
+        dtype = voted.pseudo_labels.rigid0.dtype
+        ctx.set_materialize_grads(False)
+        ctx.voted = voted
+        ctx.save_for_backward(flow)
+        return _scalars([voted.loss, *voted.terms], flow, dtype)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_loss, *g_terms):
         if not ctx.needs_input_grad[0]:
-            return (None,) * 6
-        saved = ctx.saved_tensors
-        g = [None if x is None else x.to(torch.float64) for x in grads]
-        d_r0, n_r0, d_f0, n_f0 = saved[:4]
-        grad = _unit_sum(g[0], n_r0, d_r0, g[1], n_f0, d_f0, 1.0 / d_r0.shape[0])
-        if ctx.bidirectional and (g[2] is not None or g[3] is not None):
-            d_r1, n_r1, d_f1, n_f1, nn = saved[4:]
-            g1 = _unit_sum(g[2], n_r1, d_r1, g[3], n_f1, d_f1, 1.0 / d_r1.shape[0])
-            # F1_j = -F0[nn_j]: rows of the backward gradient are subtracted at nn, in j order.
-            idx = (nn[:, None] * 3 + torch.arange(3, device=nn.device)).reshape(-1)
-            grad = grad.contiguous()
-            grad.view(-1).index_add_(0, idx, g1.reshape(-1), alpha=-1)
-        return (grad.to(ctx.flow_dtype), None, None, None, None, None)
+            return None, None
+        (flow,) = ctx.saved_tensors
+        grad = None
+        if g_loss is not None:
+            grad = ctx.voted.grad.to(flow.device)
+            if g_loss.item() != 1.0:
+                grad = grad * g_loss
+        if any(g is not None for g in g_terms):
+            t = _terms_grad(
+                flow, ctx.voted.pseudo_labels, list(g_terms) + [None] * (4 - len(g_terms))
+            )
+            grad = t if grad is None else grad.to(torch.float64) + t
+        return (None if grad is None else grad.to(flow.dtype)), None
 
 
 def pseudo_label_loss(
@@ -338,32 +398,31 @@ def pseudo_label_loss(
             f"est_flow: expected shape {tuple(pseudo_labels.rigid0.shape)}, got {tuple(est_flow.shape)}"
         )
     w_r, w_f = _real("rigid_weight", rigid_weight, False), _real("free_weight", free_weight, False)
-    pl = pseudo_labels
-    values = _Terms.apply(est_flow, pl.rigid0, pl.free0, pl.rigid1, pl.free1, pl.nn)
-    names = ("rigid0", "free0", "rigid1", "free1")
-    terms = dict(zip(names, values))
+    values = _Terms.apply(est_flow, pseudo_labels)
+    terms = dict(zip(("rigid0", "free0", "rigid1", "free1"), values))
     loss = w_r * terms["rigid0"] + w_f * terms["free0"]
-    if pl.nn is not None:
+    if pseudo_labels.nn is not None:
         loss = loss + (w_r * terms["rigid1"] + w_f * terms["free1"])
     return loss, terms
+
+
+_TERMS = ("rigid0", "free0", "rigid1", "free1")
 
 
 def _run(samples: Sequence[_Sample], batched: bool, opts: dict):
     voted = _vote_all(samples, opts)
     losses, terms = [], []
-    for s, (pl, _) in zip(samples, voted):
-        loss, t = pseudo_label_loss(
-            s.flow, pl, rigid_weight=opts["rigid_weight"], free_weight=opts["free_weight"]
-        )
+    for s, v in zip(samples, voted):
+        loss, *values = _VotedLoss.apply(s.flow, v)
         losses.append(loss)
-        terms.append(t)
+        terms.append(dict(zip(_TERMS, values)))
     if not batched:
         aux: dict[str, Any] = dict(terms[0])
-        aux["pseudo_labels"], aux["timings"] = voted[0]
+        aux["pseudo_labels"], aux["timings"] = voted[0].pseudo_labels, voted[0].timings
         return losses[0], aux
     aux = {name: torch.stack([t[name] for t in terms]).mean() for name in terms[0]}
-    aux["pseudo_labels"] = [pl for pl, _ in voted]
-    aux["timings"] = [tm for _, tm in voted]
+    aux["pseudo_labels"] = [v.pseudo_labels for v in voted]
+    aux["timings"] = [v.timings for v in voted]
     return torch.stack(losses).mean(), aux
 
 

@@ -44,6 +44,19 @@ def grad_of(pc0, pc1, f0, c0, c1, **opt):
     return loss, aux, f.grad
 
 
+def terms_grad_of(pc0, pc1, f0, c0, c1, **opt):
+    """The gradient through aux's terms (formed in torch from the pseudo labels) instead of
+    through the loss (the core's gradient)."""
+    f = f0.clone().requires_grad_()
+    _, aux = rt.rvloss(pc0, pc1, f, c0, c1, **opt)
+    w_r, w_f = opt.get("rigid_weight", 1.0), opt.get("free_weight", 1.0)
+    total = w_r * aux["rigid0"] + w_f * aux["free0"]
+    if opt.get("bidirectional", True):
+        total = total + (w_r * aux["rigid1"] + w_f * aux["free1"])
+    total.backward()
+    return f.grad
+
+
 def core(pc0, pc1, f0, c0, c1, **opt):
     return rvloss.compute(*(t.numpy() for t in (pc0, pc1, f0, c0, c1)), **opt)
 
@@ -58,9 +71,11 @@ def test_grad_equals_compute_grad(bidirectional, weights):
     opt = {"bidirectional": bidirectional, "rigid_weight": weights[0], "free_weight": weights[1]}
     loss, aux, g = grad_of(*pair, **opt)
     r = core(*pair, **opt)
-    assert np.max(np.abs(g.numpy() - r.grad)) <= 1e-6
-    # Same float64 operations in the same order as the core.
-    assert np.array_equal(g.numpy(), r.grad)
+    assert np.array_equal(g.numpy(), r.grad)  # the loss's gradient is the core's
+    # The terms' gradient, formed in torch: the same float64 operations in the same order.
+    gt = terms_grad_of(*pair, **opt)
+    assert np.max(np.abs(gt.numpy() - r.grad)) <= 1e-6
+    assert np.array_equal(gt.numpy(), r.grad)
     assert loss.dtype == torch.float64
     assert loss.item() == pytest.approx(r.loss, rel=1e-12, abs=1e-15)
     pl = aux["pseudo_labels"]
@@ -87,7 +102,8 @@ def test_grad_equals_compute_grad_float32():
     r = core(*pair)
     assert g.dtype == torch.float32 and loss.dtype == torch.float32
     assert r.grad.dtype == np.float32
-    assert np.max(np.abs(g.numpy() - r.grad)) <= 1e-6
+    assert np.array_equal(g.numpy(), r.grad)
+    assert np.max(np.abs(terms_grad_of(*pair).numpy() - r.grad)) <= 1e-6
     assert loss.item() == pytest.approx(r.loss, rel=1e-6)
     assert np.array_equal(aux["pseudo_labels"].rigid0.numpy(), r.rigid0)
 
@@ -112,8 +128,9 @@ def test_grad_equals_rvloss_dump(tmp_path):
     pair = [torch.from_numpy(a) for a in (P0, P1, F0, c0, c1)]
     loss, aux, g = grad_of(*pair)
     grad = np.load(out / "grad.npy")
-    assert np.max(np.abs(g.numpy() - grad)) <= 1e-6
-    assert np.array_equal(g.numpy(), grad)
+    for gg in (g, terms_grad_of(*pair)):
+        assert np.max(np.abs(gg.numpy() - grad)) <= 1e-6
+        assert np.array_equal(gg.numpy(), grad)
     assert loss.item() == pytest.approx(float(np.load(out / "loss.npy")[0]), rel=1e-12)
     assert np.array_equal(aux["pseudo_labels"].rigid1.numpy(), np.load(out / "rigid1.npy"))
     assert np.array_equal(aux["pseudo_labels"].nn.numpy(), np.load(out / "nn.npy").ravel())
@@ -127,6 +144,7 @@ def test_grad_matches_central_differences(bidirectional):
     pc0, pc1, f0, c0, c1 = torch_pair(600, 4)
     w = {"rigid_weight": 0.8, "free_weight": 1.1}
     _, aux, g = grad_of(pc0, pc1, f0, c0, c1, bidirectional=bidirectional, **w)
+    gt = terms_grad_of(pc0, pc1, f0, c0, c1, bidirectional=bidirectional, **w)
     pl = aux["pseudo_labels"]
 
     def loss_at(f):
@@ -153,6 +171,7 @@ def test_grad_matches_central_differences(bidirectional):
             fm[i, a] -= h
             fd = (loss_at(fp) - loss_at(fm)) / (2 * h)
             assert fd == pytest.approx(g[i, a].item(), abs=1e-7), (i, a)
+            assert fd == pytest.approx(gt[i, a].item(), abs=1e-7), (i, a)
             checked += 1
     assert checked >= 60
 
@@ -182,6 +201,8 @@ def test_zero_residual_gives_zero_grad_not_nan():
     assert all(aux[k].item() == 0.0 for k in ("rigid0", "free0", "rigid1", "free1"))
     assert torch.isfinite(g).all() and (g == 0).all()
     assert np.array_equal(g.numpy(), core(pc0, pc1, f0, c0, c1, **opt).grad)
+    gt = terms_grad_of(pc0, pc1, f0, c0, c1, **opt)
+    assert torch.isfinite(gt).all() and (gt == 0).all()
 
 
 def test_some_zero_residuals_fixed_labels():
