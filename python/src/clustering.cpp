@@ -1,0 +1,138 @@
+// rvloss.hdbscan() and rvloss.dbscan() (rvloss.HDBSCAN is python/rvloss/clustering.py).
+
+#include <rvloss/dbscan.hpp>
+#include <rvloss/hdbscan.hpp>
+
+#include "bindings.hpp"
+
+namespace rvloss::python {
+
+namespace {
+
+const ParamTable<rvloss::HdbscanParams>& hdbscan_table() {
+  using P = rvloss::HdbscanParams;
+  using rvloss::ClusterSelection;
+  static const ParamTable<P> table([](auto&& f) {
+    f("min_cluster_size", &P::min_cluster_size,
+      "Smallest group of points that is a cluster; >= 2.");
+    f("min_samples", &P::min_samples,
+      "Neighbourhood size of the core distance; >= 1, None = min_cluster_size (clamped to\n"
+      "    #points - 1).",
+      NoneIsDefault{});
+    f("cluster_selection_epsilon", &P::cluster_selection_epsilon,
+      "Distance (metres) below which clusters are not split; >= 0, 0 = off.");
+    f("alpha", &P::alpha, "Distance scaling of mutual reachability; > 0.");
+    f("cluster_selection_method", &P::cluster_selection_method,
+      "'eom' (excess of mass) or 'leaf' (the condensed tree's leaves).",
+      Choices<ClusterSelection>{{"eom", ClusterSelection::eom}, {"leaf", ClusterSelection::leaf}});
+    f("allow_single_cluster", &P::allow_single_cluster,
+      "Let excess of mass return the whole cloud as one cluster.");
+    f("num_threads", &P::num_threads,
+      "Worker threads, 0 = all cores; the result does not depend on it.");
+  });
+  return table;
+}
+
+rvloss::HdbscanParams hdbscan_params(const nb::kwargs& kwargs) {
+  PyObject* ms = PyDict_GetItemString(kwargs.ptr(), "min_samples");
+  rvloss::HdbscanParams p = hdbscan_table().read(kwargs, "hdbscan");
+  if (ms && ms != Py_None && p.min_samples < 1)
+    value_error("min_samples", "must be >= 1 or None, got " + std::to_string(p.min_samples));
+  return p;
+}
+
+template <class S>
+rvloss::HdbscanResult hdbscan_as(const Array& a, const rvloss::HdbscanParams& p) {
+  const Cloud<S> points(a);
+  return translate({}, [&] {
+    nb::gil_scoped_release nogil;
+    return rvloss::hdbscan_full(points.map(), p);
+  });
+}
+
+rvloss::HdbscanResult hdbscan_full(nb::handle points, const nb::kwargs& kwargs) {
+  const Array a = import_array(points, "points");
+  const int bytes = cloud_bytes(a, "points");
+  const rvloss::HdbscanParams p = hdbscan_params(kwargs);
+  return bytes == 4 ? hdbscan_as<float>(a, p) : hdbscan_as<double>(a, p);
+}
+
+template <class S>
+Eigen::VectorXi dbscan_as(const Array& a, double eps, int min_points, int threads) {
+  const Cloud<S> points(a);
+  return translate({{"P", "points"}}, [&] {
+    nb::gil_scoped_release nogil;
+    return rvloss::dbscan(points.map(), eps, min_points, threads);
+  });
+}
+
+}  // namespace
+
+void bind_clustering(nb::module_& m) {
+  const std::string params_doc = hdbscan_table().doc();
+  m.def(
+      "hdbscan",
+      [](nb::handle points, const nb::kwargs& kwargs) {
+        return to_numpy(hdbscan_full(points, kwargs).labels);
+      },
+      nb::arg("points"), nb::arg("params"),
+      nb::sig(keep("def hdbscan(points: numpy.typing.ArrayLike, *" + hdbscan_table().signature() +
+                   ") -> numpy.typing.NDArray[numpy.int32]")),
+      keep("HDBSCAN labels of a cloud, with the semantics and defaults of the `hdbscan` package\n"
+           "(metric='euclidean', exact minimum spanning tree). Releases the GIL.\n\n"
+           "Parameters\n----------\n"
+           "points : (N, 3) float32 or float64 array\n"
+           "    The cloud, metres (N >= 2, finite).\n" +
+           params_doc +
+           "\nReturns\n-------\nlabels : (N,) int32 array\n"
+           "    -1 = noise, clusters 0, 1, ... in the package's order.\n"
+           "\nRaises\n------\nTypeError\n    points not an (N, 3) float array, a parameter of the "
+           "wrong type.\nValueError\n    Fewer than 2 points, NaN or inf, a parameter out of "
+           "range; the message starts\n    with the argument's name.\n"));
+
+  m.def(
+      "_hdbscan_full",
+      [](nb::handle points, const nb::kwargs& kwargs) {
+        rvloss::HdbscanResult r = hdbscan_full(points, kwargs);
+        return nb::make_tuple(to_numpy(std::move(r.labels)), to_numpy(std::move(r.probabilities)),
+                              to_numpy(std::move(r.cluster_persistence)));
+      },
+      nb::arg("points"), nb::arg("params"),
+      nb::sig(keep("def _hdbscan_full(points: numpy.typing.ArrayLike, *" +
+                   hdbscan_table().signature() +
+                   ") -> tuple[numpy.typing.NDArray[numpy.int32], "
+                   "numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64]]")),
+      "hdbscan() with the membership probabilities (N,) and cluster persistence (C,).");
+
+  m.def(
+      "dbscan",
+      [](nb::handle points, nb::handle eps, nb::handle min_points, nb::handle num_threads) {
+        const Array a = import_array(points, "points");
+        const int bytes = cloud_bytes(a, "points");
+        const double e = detail::cast_value<double>(eps, "eps");
+        const int mp = detail::cast_value<int>(min_points, "min_points");
+        const int nt = detail::cast_value<int>(num_threads, "num_threads");
+        return to_numpy(bytes == 4 ? dbscan_as<float>(a, e, mp, nt)
+                                   : dbscan_as<double>(a, e, mp, nt));
+      },
+      nb::arg("points"), nb::arg("eps"), nb::arg("min_points"), nb::kw_only(),
+      nb::arg("num_threads") = 0,
+      nb::sig("def dbscan(points: numpy.typing.ArrayLike, eps: float, min_points: int, *, "
+              "num_threads: int = 0) -> numpy.typing.NDArray[numpy.int32]"),
+      "DBSCAN labels of a cloud: a point is a core point when at least min_points points\n"
+      "(itself included) lie within eps of it; clusters are the connected core points plus the\n"
+      "border points they reach. Clusters are numbered 0, 1, ... by their smallest core point;\n"
+      "a border point reached by several clusters joins the lowest-numbered. Releases the GIL.\n\n"
+      "Parameters\n----------\n"
+      "points : (N, 3) float32 or float64 array\n    The cloud, metres (finite).\n"
+      "eps : float\n    Neighbourhood radius, metres; finite, > 0.\n"
+      "min_points : int\n    Points within eps (itself included) that make a core point; >= 1.\n"
+      "num_threads : int, default 0\n    Worker threads, 0 = all cores; the result does not "
+      "depend on it.\n"
+      "\nReturns\n-------\nlabels : (N,) int32 array\n    -1 = noise, clusters 0, 1, ...\n"
+      "\nRaises\n------\nTypeError\n    points not an (N, 3) float array, an argument of the "
+      "wrong type.\nValueError\n    NaN or inf, eps or min_points out of range; the message "
+      "starts with the\n    argument's name.\n");
+}
+
+}  // namespace rvloss::python
