@@ -157,8 +157,8 @@ class _Sample:
         self.pc0, self.pc1, self.flow, self.labels0, self.labels1 = args
         self.names = names
 
-    def vote(self, opts: dict, num_threads: int):
-        """Runs the core on the host; returns (PseudoLabels on the flow's device, timings)."""
+    def vote(self, opts: dict, num_threads: int, workspace=None):
+        """Runs the core on the host (through `workspace`, an rvloss.Workspace, when given)."""
         device = self.flow.device
         copy = device.type != "cpu" or _force_host_copy
         p0, p1, f0, c0, c1 = (
@@ -167,7 +167,8 @@ class _Sample:
         if f0.dtype != p0.dtype:
             f0 = f0.to(p0.dtype)
         try:
-            r = _core.compute(p0, p1, f0, c0, c1, **dict(opts, num_threads=num_threads))
+            fn = _core.compute if workspace is None else workspace.compute
+            r = fn(p0, p1, f0, c0, c1, **dict(opts, num_threads=num_threads))
         except (ValueError, TypeError) as e:
             names = dict(zip(("p0", "p1", "f0", "c0", "c1"), self.names))
             raise type(e)(_CORE_NAME_RE.sub(lambda m: names[m.group(1)], str(e))) from None
@@ -243,16 +244,18 @@ def _cpu_count() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _vote_all(samples: Sequence[_Sample], opts: dict):
+def _vote_all(samples: Sequence[_Sample], opts: dict, workspaces=None):
     """Votes every sample; several at once on threads (the core releases the GIL) that share
-    `num_threads` (0 = all cores). Results do not depend on how threads are shared."""
+    `num_threads` (0 = all cores). Results do not depend on how threads are shared. Sample i
+    uses workspaces[i] when given."""
+    ws = list(workspaces) if workspaces is not None else [None] * len(samples)
     if len(samples) == 1:
-        return [samples[0].vote(opts, opts["num_threads"])]
+        return [samples[0].vote(opts, opts["num_threads"], ws[0])]
     total = opts["num_threads"] or _cpu_count()
     workers = min(len(samples), total)
     per_call = max(1, total // workers)
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="rvloss") as pool:
-        return list(pool.map(lambda s: s.vote(opts, per_call), samples))
+        return list(pool.map(lambda s, w: s.vote(opts, per_call, w), samples, ws))
 
 
 # ---------------------------------------------------------------------------------- the loss
@@ -409,8 +412,8 @@ def pseudo_label_loss(
 _TERMS = ("rigid0", "free0", "rigid1", "free1")
 
 
-def _run(samples: Sequence[_Sample], batched: bool, opts: dict):
-    voted = _vote_all(samples, opts)
+def _run(samples: Sequence[_Sample], batched: bool, opts: dict, workspaces=None):
+    voted = _vote_all(samples, opts, workspaces)
     losses, terms = [], []
     for s, v in zip(samples, voted):
         loss, *values = _VotedLoss.apply(s.flow, v)
@@ -493,7 +496,10 @@ class RVLoss(nn.Module):
     """:func:`rvloss` as a module holding its options.
 
     ``RVLoss(k=10)(pc0, pc1, est_flow, labels0, labels1) -> (loss, aux)``; arguments and
-    results as in :func:`rvloss` (tensors of one sample, or lists of a batch).
+    results as in :func:`rvloss` (tensors of one sample, or lists of a batch). The module keeps
+    one :class:`rvloss.Workspace` per sample of a batch across calls, so that the core reuses its
+    trees and vote buffers from one training step to the next (same results as :func:`rvloss`).
+    Workspaces are not part of the state (``state_dict``, pickling and copies start afresh).
     """
 
     def __init__(
@@ -510,6 +516,7 @@ class RVLoss(nn.Module):
         self.options = _check_options(
             voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
         )
+        self._workspaces: list = []
 
     def forward(
         self,
@@ -519,7 +526,17 @@ class RVLoss(nn.Module):
         labels0: Tensor | Sequence[Tensor],
         labels1: Tensor | Sequence[Tensor],
     ) -> tuple[Tensor, dict]:
-        return rvloss(pc0, pc1, est_flow, labels0, labels1, **self.options)
+        samples, batched = _samples(
+            pc0, pc1, est_flow, labels0, labels1, ("pc0", "pc1", "est_flow", "labels0", "labels1")
+        )
+        while len(self._workspaces) < len(samples):
+            self._workspaces.append(_core.Workspace())
+        return _run(samples, batched, self.options, self._workspaces[: len(samples)])
 
     def extra_repr(self) -> str:
         return ", ".join(f"{k}={v!r}" for k, v in self.options.items())
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_workspaces"] = []
+        return state

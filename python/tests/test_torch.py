@@ -3,8 +3,10 @@ devices, zero copies and errors."""
 
 from __future__ import annotations
 
+import copy
 import importlib
 import os
+import pickle
 import shutil
 import subprocess
 import threading
@@ -297,6 +299,31 @@ def test_tuple_batch_and_module():
     c, _ = module(*samples[0])
     d, _ = rt.rvloss(*samples[0], k=5, rigid_weight=0.5)
     assert c.item() == d.item()
+
+
+def test_module_keeps_workspaces_with_the_same_results():
+    module = rt.RVLoss()
+    batches = [
+        [torch_pair(n, 60 + n + i) for n in sizes]
+        for i, sizes in enumerate([(500, 800), (900, 300, 400), (200,), (700, 650)])
+    ]
+    for samples in batches:
+        cols = [list(x) for x in zip(*samples)]
+        flows = [f.clone().requires_grad_() for f in cols[2]]
+        a, aux_a = module(cols[0], cols[1], flows, cols[3], cols[4])
+        a.backward()
+        ref_flows = [f.clone().requires_grad_() for f in cols[2]]
+        b, aux_b = rt.rvloss(cols[0], cols[1], ref_flows, cols[3], cols[4])
+        b.backward()
+        assert a.item() == b.item()
+        assert all(torch.equal(f.grad, g.grad) for f, g in zip(flows, ref_flows))
+        for x, y in zip(aux_a["pseudo_labels"], aux_b["pseudo_labels"]):
+            assert all(torch.equal(u, v) for u, v in zip(x, y))
+    assert len(module._workspaces) == 3
+    assert module.state_dict() == {}
+    clone = pickle.loads(pickle.dumps(module))
+    assert clone.options == module.options and clone._workspaces == []
+    assert copy.deepcopy(module)._workspaces == []
 
 
 # ------------------------------------------------------------------ devices and copies
