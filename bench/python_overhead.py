@@ -70,15 +70,20 @@ def main():
     ap.add_argument("--reps", type=int, default=5, help="calls (repetitions) per round")
     args = ap.parse_args()
 
-    import torch
-
     import rvloss
     import rvloss.torch
+    import torch
 
     bench = os.path.join(args.build, "bench", "rvloss_bench")
     with tempfile.TemporaryDirectory(prefix="rvloss_overhead_") as indir:
         subprocess.run(
-            [os.path.join(args.build, "tests", "rvloss_dump"), "scene", str(args.points), "1", indir],
+            [
+                os.path.join(args.build, "tests", "rvloss_dump"),
+                "scene",
+                str(args.points),
+                "1",
+                indir,
+            ],
             check=True,
             stdout=subprocess.DEVNULL,
         )
@@ -101,7 +106,7 @@ def main():
 
             flows = []
 
-            def torch_call(threads=threads):
+            def torch_call(threads=threads, flows=flows):
                 f = flows.pop()
                 loss, _ = rvloss.torch.rvloss(
                     t["P0"], t["P1"], f, t["c0"], t["c1"], num_threads=threads
@@ -122,7 +127,8 @@ def main():
                 flush=True,
             )
             per_round = ", ".join(
-                f"{100 * (x / y - 1):+.1f}%/{100 * (z / y - 1):+.1f}%" for x, y, z in zip(npy, cpp, trc)
+                f"{100 * (x / y - 1):+.1f}%/{100 * (z / y - 1):+.1f}%"
+                for x, y, z in zip(npy, cpp, trc)
             )
             print(f"<!-- threads {threads}: numpy/torch overhead per round: {per_round} -->")
 
