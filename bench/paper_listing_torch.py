@@ -142,9 +142,9 @@ def child(args):
         call()
         times.append(time.perf_counter() - t0)
     peak = _status_kib("VmHWM") - rss0
-    print(
-        json.dumps({"seconds": statistics.median(times), "peak_mib": peak / 1024.0, "times": times})
-    )
+    grid = max(GRID_BYTES, default=0) / 2**20
+    out = {"seconds": statistics.median(times), "peak_mib": peak / 1024.0, "grid_mib": grid}
+    print(json.dumps(dict(out, times=times)))
 
 
 def measure(method, indir, args, repeat):

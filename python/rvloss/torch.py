@@ -177,23 +177,22 @@ class _Sample:
             t = torch.from_numpy(a)
             return t.to(device, copy=True) if copy else t
 
-        h = [torch.from_numpy(a) for a in (r.rigid0, r.free0)]
-        terms = [_mean_norm(f0, h[0]), _mean_norm(f0, h[1])]
+        # On the host in numpy: single-threaded loops, no torch thread pool woken up per term.
+        f = f0.numpy()
+        terms = [_mean_norm_np(f, r.rigid0), _mean_norm_np(f, r.free0)]
         if opts["bidirectional"]:
-            h1 = [torch.from_numpy(a) for a in (r.flow1, r.rigid1, r.free1)]
-            terms += [_mean_norm(h1[0], h1[1]), _mean_norm(h1[0], h1[2])]
-            nn = torch.from_numpy(r.nn).to(device=device, dtype=torch.int64)
+            terms += [_mean_norm_np(r.flow1, r.rigid1), _mean_norm_np(r.flow1, r.free1)]
+            nn = torch.from_numpy(r.nn.astype(np.int64))
+            nn = nn.to(device) if copy else nn
             pl = PseudoLabels(dev(r.rigid0), dev(r.free0), dev(r.rigid1), dev(r.free1), nn)
         else:
             pl = PseudoLabels(dev(r.rigid0), dev(r.free0), None, None, None)
-        return _Voted(
-            pl, r.timings, float(r.loss), [float(t) for t in terms], torch.from_numpy(r.grad)
-        )
+        return _Voted(pl, r.timings, float(r.loss), terms, r.grad)
 
 
 class _Voted:
     """What the vote of one sample gives the loss: pseudo labels on the flow's device, the core's
-    timings, loss and gradient (on the host), and the unweighted term values."""
+    timings, loss and gradient (a numpy array), and the unweighted term values."""
 
     __slots__ = ("grad", "loss", "pseudo_labels", "terms", "timings")
 
@@ -275,6 +274,16 @@ def _mean_norm(a: Tensor, b: Tensor) -> Tensor:
         d.mul_(d)
         s = d if s is None else s.add_(d)
     return s.sqrt_().mean()
+
+
+def _mean_norm_np(a: np.ndarray, b: np.ndarray) -> float:
+    """_mean_norm of (N, 3) numpy arrays, as a float."""
+    s = None
+    for c in range(3):
+        d = np.subtract(a[:, c], b[:, c], dtype=np.float64)
+        np.multiply(d, d, out=d)
+        s = d if s is None else np.add(s, d, out=s)
+    return float(np.sqrt(s, out=s).mean())
 
 
 def _unit_sum(g_r: Tensor | None, d_r: Tensor, g_f: Tensor | None, d_f: Tensor, inv_n: float):
@@ -366,9 +375,12 @@ class _VotedLoss(torch.autograd.Function):
         (flow,) = ctx.saved_tensors
         grad = None
         if g_loss is not None:
-            grad = ctx.voted.grad.to(flow.device)
-            if g_loss.item() != 1.0:
-                grad = grad * g_loss
+            # The core's gradient, C-ordered on the host (numpy: no torch thread pool), so that
+            # autograd can keep it as est_flow.grad without another copy.
+            scale = g_loss.item()
+            g = ctx.voted.grad
+            host = np.ascontiguousarray(g) if scale == 1.0 else np.multiply(g, scale, order="C")
+            grad = torch.from_numpy(host).to(flow.device)
         if any(g is not None for g in g_terms):
             t = _terms_grad(
                 flow, ctx.voted.pseudo_labels, list(g_terms) + [None] * (4 - len(g_terms))
