@@ -1,15 +1,18 @@
 """RVLoss as a differentiable PyTorch loss of the predicted flow.
 
 The pseudo labels come from the C++ runoff vote (:func:`rvloss.compute`) and are constants for
-differentiation, the paper's stop-gradient; the loss is formed from them in torch::
+differentiation, the paper's stop-gradient::
 
     loss = w_r * (rigid0 + rigid1) + w_f * (free0 + free1)
     rigid0 = mean_i |T0''_i - F0_i|     free0 = mean_i |F0''_i - F0_i|          (pc0, L0 rows)
     rigid1 = mean_j |T1''_j - F1_j|     free1 = mean_j |F1''_j - F1_j|          (pc1, L1 rows)
 
 with the backward flow ``F1 = -F0[nn]``, ``nn_j = argmin_i |pc1_j - (pc0_i + F0_i)|``. The
-gradient with respect to ``F0`` is the C++ core's ``grad`` (same operations in float64) and is
-0 where a residual is exactly 0, never NaN.
+loss's value and gradient are the core's (``Result.loss``, ``Result.grad``); the terms are
+computed from the pseudo labels in float64, and where a term is used on its own its gradient is
+formed in torch with the core's float64 operations in the core's order. Either way the gradient
+with respect to ``F0`` is the core's, with ``u(0) = 0``: 0 where a residual is exactly 0, never
+NaN.
 
 - :func:`rvloss`: one sample (tensors) or a batch (lists of tensors of different sizes, as
   OpenSceneFlow passes them; the batch loss is the mean of the samples', which are voted in
@@ -18,8 +21,8 @@ gradient with respect to ``F0`` is the C++ core's ``grad`` (same operations in f
 - :func:`pseudo_label_loss`: the loss of a flow against pseudo labels held fixed.
 
 Devices: CPU tensors are read in place by the core (no copy). Tensors on another device (CUDA)
-are copied to the host for the vote, the pseudo labels are copied back, and the loss and its
-gradient are formed on the tensors' own device.
+are copied to the host for the vote; the pseudo labels are copied back, and the loss, the terms
+and the gradient are on the tensors' own device.
 """
 
 from __future__ import annotations
@@ -46,7 +49,6 @@ _CLOUD_DTYPES = (torch.float32, torch.float64)
 # back in its own dtype.
 _HALF_DTYPES = (torch.float16, torch.bfloat16)
 _INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
-_CORE_NAMES = {"p0": "pc0", "p1": "pc1", "f0": "est_flow", "c0": "labels0", "c1": "labels1"}
 _CORE_NAME_RE = re.compile(r"\b(p0|p1|f0|c0|c1)\b")
 
 # Test hook: when True, CPU tensors take the path of tensors on other devices (copied to the
@@ -411,6 +413,10 @@ def pseudo_label_loss(
     if est_flow.shape != pseudo_labels.rigid0.shape:
         raise ValueError(
             f"est_flow: expected shape {tuple(pseudo_labels.rigid0.shape)}, got {tuple(est_flow.shape)}"
+        )
+    if est_flow.device != pseudo_labels.rigid0.device:
+        raise ValueError(
+            f"est_flow: is on {est_flow.device}, pseudo_labels on {pseudo_labels.rigid0.device}"
         )
     w_r, w_f = _real("rigid_weight", rigid_weight, False), _real("free_weight", free_weight, False)
     values = _Terms.apply(est_flow, pseudo_labels)

@@ -506,5 +506,7 @@ def test_pseudo_label_loss_errors():
         rt.pseudo_label_loss(pair[2], tuple(pl))
     with pytest.raises(ValueError, match="^est_flow:"):
         rt.pseudo_label_loss(pair[2][:-1], pl)
+    with pytest.raises(ValueError, match="^est_flow:"):
+        rt.pseudo_label_loss(pair[2].to("meta"), pl)
     with pytest.raises(ValueError, match="^free_weight:"):
         rt.pseudo_label_loss(pair[2], pl, free_weight=-2)
