@@ -4,7 +4,7 @@ arguments (Euclidean metric, exact minimum spanning tree)."""
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +30,7 @@ class HDBSCAN:
     def __init__(
         self,
         min_cluster_size: int = 5,
-        min_samples: Optional[int] = None,
+        min_samples: int | None = None,
         cluster_selection_epsilon: float = 0.0,
         alpha: float = 1.0,
         cluster_selection_method: str = "eom",

@@ -75,7 +75,7 @@ void bind_clustering(nb::module_& m) {
       [](nb::handle points, const nb::kwargs& kwargs) {
         return to_numpy(hdbscan_full(points, kwargs).labels);
       },
-      nb::arg("points"), nb::arg("params"),
+      nb::arg("points").none(), nb::arg("params"),
       nb::sig(keep("def hdbscan(points: numpy.typing.ArrayLike, *" + hdbscan_table().signature() +
                    ") -> numpy.typing.NDArray[numpy.int32]")),
       keep("HDBSCAN labels of a cloud, with the semantics and defaults of the `hdbscan` package\n"
@@ -97,7 +97,7 @@ void bind_clustering(nb::module_& m) {
         return nb::make_tuple(to_numpy(std::move(r.labels)), to_numpy(std::move(r.probabilities)),
                               to_numpy(std::move(r.cluster_persistence)));
       },
-      nb::arg("points"), nb::arg("params"),
+      nb::arg("points").none(), nb::arg("params"),
       nb::sig(keep("def _hdbscan_full(points: numpy.typing.ArrayLike, *" +
                    hdbscan_table().signature() +
                    ") -> tuple[numpy.typing.NDArray[numpy.int32], "
@@ -115,8 +115,8 @@ void bind_clustering(nb::module_& m) {
         return to_numpy(bytes == 4 ? dbscan_as<float>(a, e, mp, nt)
                                    : dbscan_as<double>(a, e, mp, nt));
       },
-      nb::arg("points"), nb::arg("eps"), nb::arg("min_points"), nb::kw_only(),
-      nb::arg("num_threads") = 0,
+      nb::arg("points").none(), nb::arg("eps").none(), nb::arg("min_points").none(), nb::kw_only(),
+      nb::arg("num_threads").none() = 0,
       nb::sig("def dbscan(points: numpy.typing.ArrayLike, eps: float, min_points: int, *, "
               "num_threads: int = 0) -> numpy.typing.NDArray[numpy.int32]"),
       "DBSCAN labels of a cloud: a point is a core point when at least min_points points\n"

@@ -96,8 +96,8 @@ void bind_compute(nb::module_& m) {
 
   const std::string sig = "def compute(" + args_sig({"p0", "p1", "f0", "c0", "c1"}) + ", *" +
                           options_table().signature() + ") -> Result";
-  m.def("compute", &compute, nb::arg("p0"), nb::arg("p1"), nb::arg("f0"), nb::arg("c0"),
-        nb::arg("c1"), nb::arg("options"), nb::sig(keep(sig)),
+  m.def("compute", &compute, nb::arg("p0").none(), nb::arg("p1").none(), nb::arg("f0").none(),
+        nb::arg("c0").none(), nb::arg("c1").none(), nb::arg("options"), nb::sig(keep(sig)),
         keep("RVLoss of the predicted flow f0 of p0 towards p1, with its gradient and the\n"
              "pseudo labels of both directions. Releases the GIL.\n\n" +
              compute_doc()));

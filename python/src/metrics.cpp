@@ -137,8 +137,9 @@ void bind_metrics(nb::module_& mod) {
         acc.add(points, flow, gt, classes, valid);
         return acc.report();
       },
-      nb::arg("points"), nb::arg("flow"), nb::arg("gt"), nb::arg("classes"),
-      nb::arg("convention") = "official", nb::kw_only(), nb::arg("valid").none() = nb::none(),
+      nb::arg("points").none(), nb::arg("flow").none(), nb::arg("gt").none(),
+      nb::arg("classes").none(), nb::arg("convention").none() = "official", nb::kw_only(),
+      nb::arg("valid").none() = nb::none(),
       nb::sig(keep(std::string("def evaluate(points: numpy.typing.ArrayLike, flow: "
                                "numpy.typing.ArrayLike, gt: numpy.typing.ArrayLike, classes: "
                                "numpy.typing.ArrayLike, convention: ") +
@@ -160,11 +161,12 @@ void bind_metrics(nb::module_& mod) {
                        "frame with the opensceneflow convention).\n\n"
                        "Parameters\n----------\n") +
            kConvention))
-      .def(nb::init<nb::handle>(), nb::arg("convention") = "official",
+      .def(nb::init<nb::handle>(), nb::arg("convention").none() = "official",
            nb::sig(keep(std::string("def __init__(self, convention: ") + conv +
                         " = 'official') -> None")))
-      .def("add", &PyAccumulator::add, nb::arg("points"), nb::arg("flow"), nb::arg("gt"),
-           nb::arg("classes"), nb::kw_only(), nb::arg("valid").none() = nb::none(),
+      .def("add", &PyAccumulator::add, nb::arg("points").none(), nb::arg("flow").none(),
+           nb::arg("gt").none(), nb::arg("classes").none(), nb::kw_only(),
+           nb::arg("valid").none() = nb::none(),
            nb::sig("def add(self, points: numpy.typing.ArrayLike, flow: numpy.typing.ArrayLike, "
                    "gt: numpy.typing.ArrayLike, classes: numpy.typing.ArrayLike, *, valid: "
                    "numpy.typing.ArrayLike | None = None) -> None"),

@@ -51,8 +51,8 @@ void bind_refine(nb::module_& m) {
                           options_table().signature() +
                           ") -> tuple[numpy.typing.NDArray[typing.Any], "
                           "numpy.typing.NDArray[typing.Any]]";
-  m.def("refine", &refine, nb::arg("p0"), nb::arg("p1"), nb::arg("f0"), nb::arg("c0"),
-        nb::arg("options"), nb::sig(keep(sig)),
+  m.def("refine", &refine, nb::arg("p0").none(), nb::arg("p1").none(), nb::arg("f0").none(),
+        nb::arg("c0").none(), nb::arg("options"), nb::sig(keep(sig)),
         keep("The runoff vote as offline refinement of the predicted flow f0 of p0 towards p1\n"
              "(forward direction only, no loss). Releases the GIL.\n\n" +
              refine_doc()));

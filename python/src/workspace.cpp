@@ -89,12 +89,14 @@ void bind_workspace(nb::module_& m) {
       "rvloss.compute() and rvloss.refine(). Calls from several threads take turns; use one\n"
       "Workspace per thread to run them in parallel.")
       .def(nb::init<>())
-      .def("compute", &PyWorkspace::compute, nb::arg("p0"), nb::arg("p1"), nb::arg("f0"),
-           nb::arg("c0"), nb::arg("c1"), nb::arg("options"), nb::sig(keep(compute_sig)),
+      .def("compute", &PyWorkspace::compute, nb::arg("p0").none(), nb::arg("p1").none(),
+           nb::arg("f0").none(), nb::arg("c0").none(), nb::arg("c1").none(), nb::arg("options"),
+           nb::sig(keep(compute_sig)),
            keep("rvloss.compute() reusing this workspace's storage. Releases the GIL.\n\n" +
                 compute_doc()))
-      .def("refine", &PyWorkspace::refine, nb::arg("p0"), nb::arg("p1"), nb::arg("f0"),
-           nb::arg("c0"), nb::arg("options"), nb::sig(keep(refine_sig)),
+      .def("refine", &PyWorkspace::refine, nb::arg("p0").none(), nb::arg("p1").none(),
+           nb::arg("f0").none(), nb::arg("c0").none(), nb::arg("options"),
+           nb::sig(keep(refine_sig)),
            keep("rvloss.refine() reusing this workspace's storage. Releases the GIL.\n\n" +
                 refine_doc()));
 }

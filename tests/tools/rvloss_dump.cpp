@@ -4,8 +4,10 @@
 //   rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS
 //   rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] [--float]
 //                                    [--threads T]
+//   rvloss_dump refine INDIR OUTDIR [--step S] [--k K] [--float] [--threads T]
 // compute reads P0 P1 F0 c0 c1 from INDIR and writes loss grad rigid0 free0 flow1 rigid1 free1
-// nn (float64, int32 for nn) to OUTDIR and prints the loss, the time and the peak memory.
+// nn (float64, int32 for nn) to OUTDIR and prints the loss, the time and the peak memory;
+// refine reads P0 P1 F0 c0 and writes rigid free (float64).
 
 #include <sys/resource.h>
 
@@ -28,11 +30,13 @@ double peak_rss_mib() {
 }
 
 [[noreturn]] void usage() {
-  std::fprintf(stderr,
-               "usage: rvloss_dump scene N SEED OUTDIR\n"
-               "       rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS\n"
-               "       rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] "
-               "[--float] [--threads T]\n");
+  std::fprintf(
+      stderr,
+      "usage: rvloss_dump scene N SEED OUTDIR\n"
+      "       rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS\n"
+      "       rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] "
+      "[--float] [--threads T]\n"
+      "       rvloss_dump refine INDIR OUTDIR [--step S] [--k K] [--float] [--threads T]\n");
   std::exit(2);
 }
 
@@ -62,6 +66,19 @@ int run_compute(const std::string& in, const std::string& out, const rvloss::Opt
   return 0;
 }
 
+template <class Scalar>
+int run_refine(const std::string& in, const std::string& out, const rvloss::Options& opt) {
+  namespace npy = rvloss::npy;
+  const auto P0 = npy::load_matrix<Scalar>(in + "/P0.npy", 3);
+  const auto P1 = npy::load_matrix<Scalar>(in + "/P1.npy", 3);
+  const auto F0 = npy::load_matrix<Scalar>(in + "/F0.npy", 3);
+  const Eigen::VectorXi c0 = npy::load_labels(in + "/c0.npy");
+  const auto r = rvloss::refine(P0, P1, F0, c0, opt);
+  npy::save_matrix(out + "/rigid.npy", r.rigid.template cast<double>());
+  npy::save_matrix(out + "/free.npy", r.free.template cast<double>());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -83,7 +100,7 @@ int main(int argc, char** argv) {
       rvloss::npy::save_matrix(argv[3], rvloss::dbscan(P, std::stod(argv[4]), std::stoi(argv[5])));
       return 0;
     }
-    if (mode == "compute" && argc >= 4) {
+    if ((mode == "compute" || mode == "refine") && argc >= 4) {
       rvloss::Options opt;
       bool use_float = false;
       for (int a = 4; a < argc; ++a) {
@@ -101,6 +118,9 @@ int main(int argc, char** argv) {
         else
           usage();
       }
+      if (mode == "refine")
+        return use_float ? run_refine<float>(argv[2], argv[3], opt)
+                         : run_refine<double>(argv[2], argv[3], opt);
       return use_float ? run_compute<float>(argv[2], argv[3], opt)
                        : run_compute<double>(argv[2], argv[3], opt);
     }
