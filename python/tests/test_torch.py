@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import copy
 import importlib
-import os
 import pickle
-import shutil
-import subprocess
 import threading
 
 import numpy as np
@@ -17,8 +14,6 @@ import rvloss
 import rvloss.torch as rt
 import torch
 from torch_scenes import make_pair, torch_pair
-
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _devices():
@@ -110,23 +105,21 @@ def test_grad_equals_compute_grad_float32():
     assert np.array_equal(aux["pseudo_labels"].rigid0.numpy(), r.rigid0)
 
 
-def _dump_tool():
-    build = os.environ.get("RVLOSS_BUILD_DIR", os.path.join(ROOT, "build", "release"))
-    tool = os.path.join(build, "tests", "rvloss_dump")
-    if not os.path.isfile(tool):
-        tool = shutil.which("rvloss_dump") or tool
-    return tool
-
-
-def test_grad_equals_rvloss_dump(tmp_path):
-    tool = _dump_tool()
-    assert os.path.isfile(tool), f"{tool} not built: run scripts/test.sh (or set RVLOSS_BUILD_DIR)"
-    P0, P1, F0, c0, c1 = make_pair(2000, 3)
-    for name, a in {"P0": P0, "P1": P1, "F0": F0, "c0": c0, "c1": c1}.items():
-        np.save(tmp_path / f"{name}.npy", a)
+@pytest.mark.parametrize("scene", ["objects", "bench"])
+def test_grad_equals_rvloss_dump(scene, tools, synthetic, tmp_path):
+    """Against the C++ tool tests/tools/rvloss_dump on the test scene of torch_scenes.py and on
+    the benchmark's synthetic scene (rvloss_dump scene)."""
+    if scene == "bench":
+        indir = synthetic(3000, 5)
+        P0, P1, F0, c0, c1 = (np.load(indir / f"{n}.npy") for n in ("P0", "P1", "F0", "c0", "c1"))
+    else:
+        indir = tmp_path
+        P0, P1, F0, c0, c1 = make_pair(2000, 3)
+        for name, a in {"P0": P0, "P1": P1, "F0": F0, "c0": c0, "c1": c1}.items():
+            np.save(indir / f"{name}.npy", a)
     out = tmp_path / "out"
     out.mkdir()
-    subprocess.run([tool, "compute", str(tmp_path), str(out)], check=True, capture_output=True)
+    tools.run("rvloss_dump", "compute", indir, out)
     pair = [torch.from_numpy(a) for a in (P0, P1, F0, c0, c1)]
     loss, aux, g = grad_of(*pair)
     grad = np.load(out / "grad.npy")
@@ -134,8 +127,10 @@ def test_grad_equals_rvloss_dump(tmp_path):
         assert np.max(np.abs(gg.numpy() - grad)) <= 1e-6
         assert np.array_equal(gg.numpy(), grad)
     assert loss.item() == pytest.approx(float(np.load(out / "loss.npy")[0]), rel=1e-12)
-    assert np.array_equal(aux["pseudo_labels"].rigid1.numpy(), np.load(out / "rigid1.npy"))
-    assert np.array_equal(aux["pseudo_labels"].nn.numpy(), np.load(out / "nn.npy").ravel())
+    pl = aux["pseudo_labels"]
+    for name in ("rigid0", "free0", "rigid1", "free1"):
+        assert np.array_equal(getattr(pl, name).numpy(), np.load(out / f"{name}.npy")), name
+    assert np.array_equal(pl.nn.numpy(), np.load(out / "nn.npy").ravel())
 
 
 # ------------------------------------------------------------------ finite differences
