@@ -22,10 +22,10 @@ fi
 # sees Debian's site packages (--system-site-packages): numpy 1.24, torch 1.13 (built against
 # numpy 1.x, so pip must never upgrade numpy: every pip call below is constrained to Debian's
 # numpy) and h5py. Into the venv from PyPI: the package's build tools (scikit-build-core,
-# nanobind), the test packages (pytest, scipy, hdbscan, scikit-learn, ruff) and the official AV2
-# evaluator (bucketed-scene-flow-eval, with open3d and the few modules its import needs).
-# RVLOSS_SETUP_PYTHON=0 (demo.sh) skips all of it; RVLOSS_SETUP_OFFICIAL_EVAL=0 skips the
-# evaluator (about 450 MB). Each import promised here is checked at the end.
+# nanobind) and the test packages (pytest, scipy, hdbscan, scikit-learn, ruff); the official AV2
+# evaluator goes into a second venv (below). RVLOSS_SETUP_PYTHON=0 (demo.sh) skips all of it;
+# RVLOSS_SETUP_OFFICIAL_EVAL=0 skips the evaluator (about 1 GB installed). Each import promised
+# here is checked at the end.
 [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] || exit 0
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv=${RVLOSS_VENV:-$root/build/venv}
@@ -64,33 +64,41 @@ if ! "$vpy" -c "import scikit_build_core, nanobind, pytest, scipy, hdbscan, skle
 fi
 
 # The official AV2 scene flow evaluator, for tests/parity/metrics_parity.py (ctest
-# parity_metrics_official). Its evaluation code cannot be imported without open3d
+# parity_metrics_official), in a venv of its own, build/venv-eval: it runs with numpy 2, whose
+# promotion rules (float32 speeds compared with float64 bucket edges in double) define its
+# results on the bucket edges (docs/metrics.md), while build/venv keeps Debian's numpy 1.24 for
+# torch. Its evaluation code cannot be imported without open3d
 # (bucketed_scene_flow_eval/datastructures/__init__.py imports open3d, cv2 and pyquaternion),
 # whose own requirements are heavy and unneeded: open3d and the evaluator go in with --no-deps,
 # after the light modules their imports need, so that no later resolver run sees them.
+eval_venv=${RVLOSS_EVAL_VENV:-$root/build/venv-eval}
+eval_py="$eval_venv/bin/python"
 official="import bucketed_scene_flow_eval.eval, bucketed_scene_flow_eval.datasets"
-if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ] && ! "$vpy" -c "$official" 2>/dev/null; then
-  echo "setup: installing bucketed-scene-flow-eval (official AV2 evaluator) and open3d into $venv"
-  pip_install pyquaternion pandas tqdm opencv-python-headless plotly dash janus
-  pip_install --no-deps bucketed-scene-flow-eval==2.0.25 open3d==0.20.0
+if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ] && ! "$eval_py" -c "$official" 2>/dev/null; then
+  echo "setup: installing bucketed-scene-flow-eval (official AV2 evaluator) and open3d into $eval_venv"
+  "$eval_py" -c "import sys" 2>/dev/null || /usr/bin/python3 -m venv "$eval_venv"
+  eval_pip() {
+    "$eval_py" -m pip install --quiet --disable-pip-version-check --no-warn-script-location "$@"
+  }
+  eval_pip "numpy>=2" scipy pyquaternion pandas tqdm opencv-python-headless plotly dash janus
+  eval_pip --no-deps bucketed-scene-flow-eval==2.0.25 open3d==0.20.0
 fi
 
-checks=(numpy scipy hdbscan sklearn pytest scikit_build_core nanobind torch h5py)
-[ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ] && checks+=("$official")
-failed=()
-for c in "${checks[@]}"; do
-  case $c in import*) stmt=$c ;; *) stmt="import $c" ;; esac
-  "$vpy" -c "$stmt" 2>/dev/null || failed+=("$stmt")
+# Every import promised above, checked: a missing one fails here, loudly, not as a skip later.
+failed=0
+check() {  # check PYTHON STATEMENT
+  local why
+  if ! why=$("$1" -c "$2" 2>&1 >/dev/null); then
+    echo "setup: FAILED with $1: $2: ${why##*$'\n'}" >&2
+    failed=1
+  fi
+}
+check "$vpy" "import numpy, sys; sys.exit(int(numpy.__version__.split('.')[0]) >= 2 and 'numpy ' + numpy.__version__ + ' >= 2 (torch 1.13 needs numpy 1.x)')"
+for m in scipy hdbscan sklearn pytest scikit_build_core nanobind torch h5py ruff; do
+  check "$vpy" "import $m"
 done
-"$vpy" -c "import numpy, sys; sys.exit(int(numpy.__version__.split('.')[0]) >= 2)" ||
-  failed+=("numpy < 2 (Debian's torch is built against numpy 1.x)")
-"$vpy" -m ruff --version >/dev/null 2>&1 || failed+=("ruff")
-if [ "${#failed[@]}" -gt 0 ]; then
-  echo "setup: FAILED, missing in $venv after installing:" >&2
-  for f in "${failed[@]}"; do
-    echo "  $f" >&2
-    "$vpy" -c "$(case $f in import*) echo "$f" ;; *) echo "import ${f%% *}" ;; esac)" 2>&1 |
-      tail -1 | sed 's/^/    /' >&2 || true
-  done
-  exit 1
+if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ]; then
+  check "$eval_py" "$official"
+  check "$eval_py" "import numpy, sys; sys.exit(int(numpy.__version__.split('.')[0]) < 2 and 'numpy ' + numpy.__version__ + ' < 2')"
 fi
+[ "$failed" = 0 ] || exit 1

@@ -1,10 +1,23 @@
 #!/usr/bin/env bash
 # Installs what is missing, builds the tests, benchmarks and examples with warnings as errors
-# and runs the whole test suite. `scripts/test.sh --sanitize` does the same under
-# AddressSanitizer and UndefinedBehaviorSanitizer (build/asan).
+# and runs the whole test suite: ctest (C++, parity with numpy, the hdbscan package and the
+# official evaluator, through the venvs build/venv and build/venv-eval of setup.sh), then the
+# Python package: `pip install .` into build/venv (build folder build/python, kept for fast
+# reruns) and its pytest suite. `scripts/test.sh --sanitize` runs the C++ suite under AddressSanitizer and
+# UndefinedBehaviorSanitizer (build/asan); the Python suite runs once, in the plain pass.
+# With CI=true a skipped test fails, and so does a missing ../shared/data/av2-demo.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bash "$root/scripts/setup.sh"
+vpy="${RVLOSS_VENV:-$root/build/venv}/bin/python"
+eval_py="${RVLOSS_EVAL_VENV:-$root/build/venv-eval}/bin/python"  # the official evaluator's
+[ -x "$eval_py" ] || eval_py=""  # RVLOSS_SETUP_OFFICIAL_EVAL=0: parity_metrics_official skips
+ci=false
+[ "${CI:-}" = true ] && ci=true
+if $ci && [ ! -f "$root/../shared/data/av2-demo/pc0.npy" ]; then
+  echo "test: CI=true needs ../shared/data/av2-demo (the real-data parity tests would skip)" >&2
+  exit 1
+fi
 if [ "${1:-}" = "--sanitize" ]; then
   build="$root/build/asan"
   flags=(-DCMAKE_BUILD_TYPE=Debug -DRVLOSS_BUILD_BENCH=OFF
@@ -15,6 +28,21 @@ else
   flags=(-DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_BENCH=ON)
 fi
 cmake -S "$root" -B "$build" -DRVLOSS_BUILD_TESTS=ON -DRVLOSS_BUILD_EXAMPLES=ON \
-  -DRVLOSS_WERROR=ON "${flags[@]}" >/dev/null
+  -DRVLOSS_WERROR=ON -DPython3_EXECUTABLE="$vpy" -DRVLOSS_EVAL_PYTHON="$eval_py" "${flags[@]}" \
+  >/dev/null
 cmake --build "$build" -j "$(nproc)"
-ctest --test-dir "$build" --output-on-failure -j "$(nproc)"
+ctest --test-dir "$build" --output-on-failure -j "$(nproc)" 2>&1 | tee "$build/ctest.log"
+if $ci && grep -q "(Skipped)" "$build/ctest.log"; then
+  echo "test: CI=true and ctest skipped tests (a missing install step or data set):" >&2
+  grep "(Skipped)" "$build/ctest.log" >&2
+  exit 1
+fi
+
+# The Python package and its tests (against the dump tools of this build).
+if [ "${1:-}" != "--sanitize" ]; then
+  echo "test: installing the Python package into $(dirname "$(dirname "$vpy")")"
+  CMAKE_BUILD_PARALLEL_LEVEL=$(nproc) "$vpy" -m pip install --quiet --disable-pip-version-check \
+    --no-build-isolation --no-deps --config-settings=build-dir="$root/build/python" \
+    --config-settings=cmake.define.RVLOSS_WERROR=ON "$root"
+  (cd "$root" && RVLOSS_TOOLS_DIR="$build/tests" "$vpy" -m pytest -q python/tests)
+fi

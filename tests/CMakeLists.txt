@@ -58,9 +58,17 @@ foreach(tool metrics_dump scene_dump)  # scene_dump: synthetic inputs of scripts
   target_link_libraries(${tool} PRIVATE rvloss::rvloss)
   rvloss_warnings(${tool})
 endforeach()
+# The evaluator runs with numpy 2 (scripts/setup.sh: build/venv-eval), the main venv with numpy 1.
+set(RVLOSS_EVAL_PYTHON "" CACHE FILEPATH
+    "Python with bucketed-scene-flow-eval for parity_metrics_official (empty: Python3)")
+if(RVLOSS_EVAL_PYTHON)
+  set(eval_python ${RVLOSS_EVAL_PYTHON})
+else()
+  set(eval_python Python3::Interpreter)
+endif()
 if(Python3_FOUND)
   add_test(NAME parity_metrics_official
-           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/parity/metrics_parity.py
+           COMMAND ${eval_python} ${CMAKE_CURRENT_SOURCE_DIR}/parity/metrics_parity.py
                    --driver $<TARGET_FILE:metrics_dump> --shared ${RVLOSS_SHARED_DIR}
                    --work ${CMAKE_CURRENT_BINARY_DIR}/parity_metrics)
   set_tests_properties(parity_metrics_official PROPERTIES SKIP_RETURN_CODE 77)
