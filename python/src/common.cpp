@@ -43,6 +43,15 @@ std::string rename(std::string text, Names names) {
 Array import_array(nb::handle obj, const char* name) {
   Array a;
   if (nb::try_cast(obj, a, false)) return a;
+  // Objects with only numpy's array protocol: numpy.asarray() views them (the array keeps the
+  // view, and so the object, alive). Lists and other sequences have neither and are refused.
+  if (nb::hasattr(obj, "__array_interface__") || nb::hasattr(obj, "__array__")) {
+    try {
+      const nb::object view = nb::module_::import_("numpy").attr("asarray")(obj);
+      if (nb::try_cast(view, a, false)) return a;
+    } catch (const nb::python_error&) {  // its __array__ failed: refused below
+    }
+  }
   const std::string type = detail::type_of(obj);
   if (nb::hasattr(obj, "requires_grad") && nb::hasattr(obj, "detach") &&
       PyObject_IsTrue(nb::getattr(obj, "requires_grad").ptr()) == 1)

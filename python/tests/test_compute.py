@@ -127,6 +127,13 @@ def test_layouts_and_dlpack_inputs_give_the_same_result(synthetic):
     for a in read_only:
         a.flags.writeable = False
     assert same_result(rvloss.compute(*read_only), base)
+
+    class ArrayInterface:  # numpy's array protocol only (no buffer, no DLPack)
+        def __init__(self, a):
+            self.__array_interface__ = a.__array_interface__
+            self.keep = a
+
+    assert same_result(rvloss.compute(*(ArrayInterface(a) for a in (P0, P1, F0, c0, c1))), base)
     torch = pytest.importorskip("torch")
     tensors = [torch.from_numpy(a) for a in (P0, P1, F0, c0, c1)]
     assert same_result(rvloss.compute(*tensors), base)
