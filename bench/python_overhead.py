@@ -12,7 +12,8 @@ alternating rounds (so that drift of a shared machine hits all three alike):
 - torch: `rvloss.torch.rvloss(...)` forward and `loss.backward()` on CPU tensors sharing those
   arrays' memory, `num_threads=T` and T torch threads (median of --reps calls).
 
-Prints the medians over --rounds rounds and the overheads (Python time / C++ time - 1).
+Prints the medians over --rounds rounds, the overheads (Python time / C++ time - 1) and the
+torch layer's own (torch time / numpy time - 1).
 Run it with the interpreter that has the package (the venv under build/).
 
 usage: python_overhead.py --build BUILD_DIR [--points 80000] [--threads 1,2] [--rounds 5]
@@ -95,9 +96,9 @@ def main():
         )
         print(
             "| threads | C++ BM_ComputeData (ms) | rvloss.compute, numpy (ms) | overhead | "
-            "rvloss.torch.rvloss forward + backward (ms) | overhead |"
+            "rvloss.torch.rvloss forward + backward (ms) | overhead | torch over numpy |"
         )
-        print("|---:|---:|---:|---:|---:|---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|")
         for threads in (int(s) for s in args.threads.split(",") if s):
             torch.set_num_threads(threads)
 
@@ -123,7 +124,7 @@ def main():
             c, n, r = (statistics.median(x) for x in (cpp, npy, trc))
             print(
                 f"| {threads} | {1e3 * c:.1f} | {1e3 * n:.1f} | {100 * (n / c - 1):+.1f}% | "
-                f"{1e3 * r:.1f} | {100 * (r / c - 1):+.1f}% |",
+                f"{1e3 * r:.1f} | {100 * (r / c - 1):+.1f}% | {100 * (r / n - 1):+.1f}% |",
                 flush=True,
             )
             per_round = ", ".join(
