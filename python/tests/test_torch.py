@@ -505,3 +505,28 @@ def test_pseudo_label_loss_errors():
         rt.pseudo_label_loss(pair[2].to("meta"), pl)
     with pytest.raises(ValueError, match="^free_weight:"):
         rt.pseudo_label_loss(pair[2], pl, free_weight=-2)
+
+
+def test_adam_steps_move_the_flow_towards_the_motion(synthetic):
+    """Training steps of a per-point flow from zero with RVLoss alone (as examples/train does
+    in C++) on the benchmark's scene: the loss and the end-point error of the moving points
+    against the scene's flow (its F0: ground truth + 0.1 m noise) go down."""
+    d = synthetic(8000, 1)
+    pc0, pc1, gt, l0, l1 = (
+        torch.from_numpy(np.load(d / f"{n}.npy")) for n in ("P0", "P1", "F0", "c0", "c1")
+    )
+    moving = gt.norm(dim=1) > 0.3
+    flow = torch.zeros_like(pc0, requires_grad=True)
+    opt = torch.optim.Adam([flow], lr=0.05)
+    criterion = rt.RVLoss()
+    losses, epe = [], []
+    for _ in range(40):
+        loss, _ = criterion(pc0, pc1, flow, l0, l1)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+        epe.append((flow.detach() - gt)[moving].norm(dim=1).mean().item())
+    assert moving.sum() > 500
+    assert losses[-1] < 0.25 * losses[0]
+    assert epe[-1] < 0.5 * epe[0]
