@@ -68,7 +68,8 @@ Array import_array(nb::handle obj, const char* name);
 /// "float32", "int64", ... of an array.
 std::string dtype_name(const Array& a);
 
-/// Number of strided inputs copied so far (a debug hook of the zero-copy tests).
+/// Number of inputs copied so far (strided clouds, labels of another dtype or layout): a debug
+/// hook of the zero-copy tests.
 extern std::atomic<std::int64_t> input_copies;
 
 /// Eigen view of an (N, 3) cloud: any storage order, strides in elements.
