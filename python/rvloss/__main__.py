@@ -1,0 +1,7 @@
+"""``python -m rvloss cluster|refine|eval DATA_DIR ...``: see :mod:`rvloss.datasets`."""
+
+import sys
+
+from .datasets.cli import main
+
+sys.exit(main())

@@ -1,0 +1,440 @@
+"""``rvloss cluster|refine|eval DATA_DIR ...`` (also ``python -m rvloss``): whole-dataset tools
+for OpenSceneFlow's preprocessed scenes. See docs/datasets.md.
+
+Exit status: 0 when every frame worked, 1 when a frame or scene failed (each is reported with
+its file and frame), 2 for bad usage, 130 after Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = float(text)
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return v
+
+
+def _nonneg_float(text: str) -> float:
+    v = float(text)
+    if not (v >= 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
+    return v
+
+
+def _common(p: argparse.ArgumentParser, writes: bool) -> None:
+    p.add_argument("data_dir", metavar="DATA_DIR", help="folder of {scene_id}.h5 files")
+    p.add_argument("--scenes", nargs="+", metavar="ID", help="only these scene ids")
+    run = p.add_mutually_exclusive_group()
+    run.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="local worker processes, one scene each at a time (default 1: this process)",
+    )
+    run.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="run one Ray task per scene on the cluster at ADDRESS "
+        "(ray.init(address=...)); without ADDRESS a local Ray instance",
+    )
+    p.add_argument(
+        "--threads",
+        type=_nonneg_int,
+        default=None,
+        metavar="T",
+        help="threads per worker (default: the cores divided by the workers; 1 per "
+        "Ray task; 0 = all cores)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    if writes:
+        p.add_argument(
+            "--overwrite", action="store_true", help="recompute frames that already have the output"
+        )
+
+
+def _cluster_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("HDBSCAN (OpenSceneFlow's settings by default)")
+    g.add_argument("--min-cluster-size", type=_positive_int, default=20)
+    g.add_argument("--cluster-selection-epsilon", type=_nonneg_float, default=0.7)
+    g.add_argument(
+        "--alpha",
+        type=_positive_float,
+        default=1.0,
+        help="OpenSceneFlow passes alpha=1.1, but the hdbscan package's default "
+        "algorithm ignores it: the default 1.0 reproduces what their step "
+        "writes; 1.1 applies it",
+    )
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="rvloss",
+        description="Whole-dataset tools for OpenSceneFlow's preprocessed scenes "
+        "(one {scene_id}.h5 per scene). See docs/datasets.md.",
+    )
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser(
+        "cluster",
+        help="write 'cluster' (int16, HDBSCAN of the non-ground "
+        "points + 1; noise and ground 0) for every frame",
+    )
+    _common(c, writes=True)
+    _cluster_args(c)
+
+    r = sub.add_parser(
+        "refine",
+        help="refine a stored flow NAME with the runoff vote: writes "
+        "NAME_rvloss_rigid and NAME_rvloss_free (float32)",
+    )
+    _common(r, writes=True)
+    r.add_argument("--flow-key", required=True, metavar="NAME", help="the stored flow to refine")
+    r.add_argument(
+        "--voting-step",
+        type=_positive_float,
+        default=0.01,
+        metavar="M",
+        help="voting bin size in metres (default 0.01)",
+    )
+    r.add_argument("--k", type=_positive_int, default=10, help="candidates per cluster (10)")
+    r.add_argument(
+        "--cluster-key",
+        default="cluster",
+        metavar="NAME",
+        help="clusters to use (default 'cluster'; computed on the fly with the "
+        "HDBSCAN options below where a frame has none)",
+    )
+    _cluster_args(r)
+
+    e = sub.add_parser(
+        "eval",
+        help="official AV2 metrics of a stored flow NAME and of its "
+        "refined versions, pooled over all frames with ground truth",
+    )
+    _common(e, writes=False)
+    e.add_argument("--flow-key", required=True, metavar="NAME", help="the stored flow")
+    e.add_argument(
+        "--json",
+        metavar="FILE",
+        help="also write the results as JSON to FILE ('-': to stdout, and the table to stderr)",
+    )
+    e.add_argument(
+        "--convention",
+        choices=("official", "opensceneflow"),
+        default="official",
+        help="metric definitions (docs/metrics.md); default official",
+    )
+    return ap
+
+
+def _options(args) -> dict:
+    o = {"overwrite": getattr(args, "overwrite", False)}
+    for name in (
+        "min_cluster_size",
+        "cluster_selection_epsilon",
+        "alpha",
+        "flow_key",
+        "voting_step",
+        "k",
+        "cluster_key",
+    ):
+        if hasattr(args, name):
+            o[name] = getattr(args, name)
+    if args.threads is not None:
+        o["threads"] = args.threads
+    return o
+
+
+class _Run:
+    """Counts frame events, prints failures, pools the metrics of eval."""
+
+    def __init__(self, command: str, options: dict, progress):
+        self.command = command
+        self.options = options
+        self.progress = progress
+        self.ok: dict[str, set] = {}
+        self.finished: set[str] = set()  # scenes whose outcome was success
+        self.failed: list[tuple[str, str | None, str]] = []  # file, frame, message
+        self.seen: dict[str, set] = {}
+        self.accumulators = None
+        self.frames_with: dict[str, int] = {}
+        if command == "eval":
+            import rvloss.metrics
+
+            k = options["flow_key"]
+            self.keys = [k, f"{k}_rvloss_rigid", f"{k}_rvloss_free"]
+            self.accumulators = {
+                key: rvloss.metrics.Accumulator(options["convention"]) for key in self.keys
+            }
+            self.frames_with = {key: 0 for key in self.keys}
+
+    def fail(self, path: str, frame: str | None, message: str) -> None:
+        self.failed.append((path, frame, message))
+        where = f"{path}" + (f" frame {frame}" if frame is not None else "")
+        self.progress.message(f"rvloss {self.command}: FAILED {where}: {message}")
+
+    def on_frame(self, path: str, key: str, error: str | None, payload) -> None:
+        seen = self.seen.setdefault(path, set())
+        if key in seen:  # a retried task (Ray) reports its frames again
+            return
+        seen.add(key)
+        if error is not None:
+            self.progress.update(1, failed=1)
+            self.fail(path, key, error)
+            return
+        self.ok.setdefault(path, set()).add(key)
+        if payload is not None and self.accumulators is not None:
+            for k, pred in payload.preds.items():
+                self.accumulators[k].add(payload.points, pred, payload.gt, payload.classes)
+                self.frames_with[k] += 1
+        self.progress.update(1)
+
+    def on_outcome(self, task_keys: dict, outcome) -> None:
+        if outcome.error is None:
+            self.finished.add(outcome.path)
+            missing = [
+                k for k in task_keys[outcome.path] if k not in self.seen.get(outcome.path, ())
+            ]
+            for k in missing:
+                self.on_frame(outcome.path, k, "no result came back for this frame", None)
+            return
+        lost = len(self.ok.pop(outcome.path, ())) if self.command != "eval" else 0
+        unreported = [
+            k for k in task_keys[outcome.path] if k not in self.seen.get(outcome.path, ())
+        ]
+        self.seen.setdefault(outcome.path, set()).update(unreported)
+        self.progress.update(len(unreported), failed=len(unreported))
+        note = f" ({lost} processed frames not written)" if lost else ""
+        self.fail(outcome.path, None, outcome.error + note)
+
+
+def _fmt(v) -> str:
+    return "     n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:8.4f}"
+
+
+def _json_safe(v):
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _write_atomic(path: str, text: str) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".rvloss-", suffix=".tmp", dir=d)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def eval_report(run: _Run, data_dir: str, convention: str) -> dict:
+    results = {}
+    for k in run.keys:
+        if run.frames_with[k] == 0:
+            continue
+        results[k] = {"frames": run.frames_with[k], **run.accumulators[k].report()}
+    return {
+        "data_dir": str(data_dir),
+        "convention": convention,
+        "flow_key": run.options["flow_key"],
+        "results": results,
+        "failed": [{"file": f, "frame": fr, "error": m} for f, fr, m in run.failed],
+    }
+
+
+def print_eval_table(report: dict, out=sys.stdout) -> None:
+    cols = ("frames", "dyn.mean", "CAR", "O.V.", "PED", "VRU", "3way", "FD", "FS", "BS")
+    width = max([len(k) for k in report["results"]] + [4])
+    print(f"{'flow':<{width}} " + " ".join(f"{c:>8}" for c in cols), file=out)
+    for k, r in report["results"].items():
+        b, t = r["bucketed"], r["three_way"]
+        vals = (
+            b["mean_dynamic"],
+            b["CAR"]["dynamic"],
+            b["OTHER_VEHICLES"]["dynamic"],
+            b["PEDESTRIAN"]["dynamic"],
+            b["WHEELED_VRU"]["dynamic"],
+            t["mean"],
+            t["foreground_dynamic"],
+            t["foreground_static"],
+            t["background_static"],
+        )
+        print(f"{k:<{width}} {r['frames']:>8d} " + " ".join(_fmt(v) for v in vals), file=out)
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        import h5py
+    except ImportError:
+        print(
+            "rvloss: the dataset tools need h5py: pip install 'rvloss[datasets]' (or Debian's "
+            "python3-h5py)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    from . import commands, layout, runner
+    from .progress import Progress
+
+    options = _options(args)
+    if args.command == "eval":
+        options["convention"] = args.convention
+    try:
+        paths = layout.list_scenes(args.data_dir, args.scenes)
+    except ValueError as e:
+        print(f"rvloss {args.command}: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    if getattr(args, "json", None) and args.json != "-":
+        if not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
+            print(f"rvloss eval: --json: folder of {args.json} does not exist", file=sys.stderr)
+            return EXIT_USAGE
+    use_ray = args.ray is not None
+    workers = args.workers
+    if "threads" not in options:
+        options["threads"] = (
+            1 if use_ray else (0 if workers == 1 else runner.default_threads(workers))
+        )
+
+    # Plan: which frames of which scenes need work (files opened read-only).
+    import h5py
+
+    cmd = commands.make(args.command, options)
+    tasks, plan_failures = [], []
+    done = not_applicable = 0
+    for p in paths:
+        try:
+            with h5py.File(p, "r") as f:
+                pl = cmd.plan(f)
+        except Exception as e:  # noqa: BLE001 - an unreadable file is one failed scene
+            plan_failures.append((str(p), f"cannot read the file: {type(e).__name__}: {e}"))
+            continue
+        done += pl.done
+        not_applicable += pl.not_applicable
+        if pl.keys:
+            tasks.append(runner.Task(str(p), pl.keys))
+    total = sum(len(t.keys) for t in tasks)
+    progress = Progress(total, f"rvloss {args.command}", quiet=args.quiet)
+    run = _Run(args.command, options, progress)
+    for path, msg in plan_failures:
+        run.fail(path, None, msg)
+    task_keys = {t.path: t.keys for t in tasks}
+
+    def on_outcome(o):
+        run.on_outcome(task_keys, o)
+
+    try:
+        if not tasks:
+            result = runner.RunResult()
+        elif use_ray:
+            result = runner.run_ray(
+                args.command,
+                options,
+                tasks,
+                run.on_frame,
+                on_outcome,
+                args.ray or None,
+                max(1, options["threads"]),
+                None,
+                args.quiet,
+            )
+        elif workers > 1 and len(tasks) > 1:
+            result = runner.run_processes(
+                args.command, options, tasks, run.on_frame, on_outcome, workers
+            )
+        else:
+            result = runner.run_serial(args.command, options, tasks, run.on_frame, on_outcome)
+    except RuntimeError as e:
+        progress.close()
+        print(f"rvloss {args.command}: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    progress.close()
+
+    failed_frames = sum(1 for _, fr, _ in run.failed if fr is not None)
+    ok_frames = sum(len(v) for p, v in run.ok.items() if p in run.finished)
+    summary = (
+        f"rvloss {args.command}: {len(paths)} scenes, {ok_frames} frames "
+        f"{'evaluated' if args.command == 'eval' else 'written'}"
+    )
+    if done:
+        summary += f", {done} skipped (already done; --overwrite recomputes them)"
+    if not_applicable:
+        why = {
+            "cluster": "",
+            "refine": f"without {options.get('flow_key')!r} or last of a scene",
+            "eval": "without ground truth or last of a scene",
+        }[args.command]
+        summary += f", {not_applicable} frames {why}"
+    if run.failed:
+        summary += (
+            f", {failed_frames} frames failed"
+            f", {sum(1 for _, fr, _ in run.failed if fr is None)} scenes failed"
+        )
+    if result.interrupted:
+        summary += ", INTERRUPTED (run again to resume)"
+    print(summary, file=sys.stderr)
+
+    if args.command == "eval" and not result.interrupted:
+        rep = eval_report(run, args.data_dir, args.convention)
+        table_out = sys.stderr if args.json == "-" else sys.stdout
+        if rep["results"]:
+            print_eval_table(rep, table_out)
+            k = options["flow_key"]
+            for name, r in rep["results"].items():
+                if name != k and k in rep["results"] and r["frames"] != rep["results"][k]["frames"]:
+                    print(
+                        f"rvloss eval: note: {name} is in {r['frames']} of the "
+                        f"{rep['results'][k]['frames']} evaluated frames",
+                        file=sys.stderr,
+                    )
+        else:
+            print("rvloss eval: no frame was evaluated", file=sys.stderr)
+        text = json.dumps(_json_safe(rep), indent=2)
+        if args.json == "-":
+            print(text)
+        elif args.json:
+            _write_atomic(args.json, text + "\n")
+        if not rep["results"] and not run.failed:
+            return EXIT_FAILED
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_FAILED if run.failed else EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

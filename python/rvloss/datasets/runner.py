@@ -1,0 +1,286 @@
+"""Running a command over many scenes: in this process, in ``--workers N`` local processes, or
+as Ray tasks (``--ray [ADDRESS]``), one task per scene. Workers write their own results; frame
+events (done, failed, and the metrics payload of ``eval``) come back to the process that started
+the run, which draws the progress bar and pools the metrics."""
+
+from __future__ import annotations
+
+import os
+import signal
+import traceback
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import commands
+
+FrameEvent = Callable[[str, str, "str | None", Any], None]  # scene path, key, error, payload
+
+
+@dataclass
+class Task:
+    path: str
+    keys: list[str]
+
+
+@dataclass
+class SceneOutcome:
+    path: str
+    error: str | None = None  # the scene failed as a whole (nothing of it was written)
+
+
+@dataclass
+class RunResult:
+    outcomes: list[SceneOutcome] = field(default_factory=list)
+    interrupted: bool = False
+
+
+def _scene_error(e: BaseException) -> str:
+    if isinstance(e, (OSError, RuntimeError, ValueError, TypeError, KeyError)):
+        return f"{type(e).__name__}: {e}"
+    return "".join(traceback.format_exception_only(type(e), e)).strip()
+
+
+def execute(command: str, options: dict, task: Task, on_frame: FrameEvent) -> SceneOutcome:
+    """Runs one scene task here; never raises except KeyboardInterrupt/SystemExit."""
+    cmd = commands.make(command, options)
+    try:
+        cmd.process_scene(
+            task.path, task.keys, lambda key, err, payload: on_frame(task.path, key, err, payload)
+        )
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as e:  # noqa: BLE001 - any failure of one scene is reported
+        return SceneOutcome(task.path, _scene_error(e))
+    return SceneOutcome(task.path)
+
+
+def run_serial(command, options, tasks, on_frame, on_outcome) -> RunResult:
+    res = RunResult()
+    try:
+        for t in tasks:
+            out = execute(command, options, t, on_frame)
+            res.outcomes.append(out)
+            on_outcome(out)
+    except KeyboardInterrupt:
+        res.interrupted = True
+    return res
+
+
+# --- local processes ---------------------------------------------------------------------
+
+
+class _Terminate(BaseException):
+    pass
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminate()
+
+
+def _worker_main(conn, command: str, options: dict) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                return
+            task = Task(*msg)
+
+            def on_frame(path, key, err, payload):
+                conn.send(("frame", path, key, err, payload))
+
+            out = execute(command, options, task, on_frame)
+            conn.send(("scene", out.path, out.error))
+    except (_Terminate, EOFError, BrokenPipeError, KeyboardInterrupt):
+        return
+
+
+class _Worker:
+    def __init__(self, ctx, command, options):
+        self.conn, child = ctx.Pipe(duplex=True)
+        # Started with SIGINT ignored (kept across exec): Ctrl-C reaches only this process,
+        # which stops the workers in order.
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            self.proc = ctx.Process(
+                target=_worker_main, args=(child, command, options), daemon=True
+            )
+            self.proc.start()
+        finally:
+            signal.signal(signal.SIGINT, old)
+        child.close()
+        self.task: Task | None = None
+
+
+def _describe_exit(code) -> str:
+    if code is None:
+        return "is gone"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with status {code}"
+
+
+def run_processes(command, options, tasks, on_frame, on_outcome, workers: int) -> RunResult:
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    res = RunResult()
+    queue = deque(tasks)
+    pool = [_Worker(ctx, command, options) for _ in range(min(workers, len(tasks)))]
+
+    def finish(w: _Worker, error: str | None):
+        out = SceneOutcome(w.task.path, error)
+        w.task = None
+        res.outcomes.append(out)
+        on_outcome(out)
+
+    try:
+        while True:
+            for w in pool:
+                if w.task is None and queue:
+                    w.task = queue.popleft()
+                    w.conn.send((w.task.path, w.task.keys))
+            busy = [w for w in pool if w.task is not None]
+            if not busy:
+                break
+            ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
+            for w in busy:
+                dead = w.proc.sentinel in ready
+                while w.task is not None and (w.conn in ready or dead):
+                    try:
+                        if not w.conn.poll():
+                            break
+                        msg = w.conn.recv()
+                    except (EOFError, OSError):
+                        break
+                    if msg[0] == "frame":
+                        on_frame(*msg[1:])
+                    else:
+                        finish(w, msg[2])
+                if dead or not w.proc.is_alive():
+                    w.proc.join()
+                    if w.task is not None:
+                        finish(
+                            w,
+                            f"worker process {w.proc.pid} {_describe_exit(w.proc.exitcode)}"
+                            " while working on this scene; nothing of it was written",
+                        )
+                    pool[pool.index(w)] = _Worker(ctx, command, options)
+    except KeyboardInterrupt:
+        res.interrupted = True
+    finally:
+        for w in pool:
+            try:
+                w.conn.send(None)
+            except (OSError, ValueError):
+                pass
+            if w.task is not None and w.proc.is_alive():
+                w.proc.terminate()  # SIGTERM: the worker drops its temporary copy and exits
+        for w in pool:
+            w.proc.join(timeout=30)
+            if w.proc.is_alive():
+                w.proc.kill()
+                w.proc.join()
+            w.conn.close()
+    return res
+
+
+# --- Ray -----------------------------------------------------------------------------------
+
+
+def _ray_scene(command: str, options: dict, path: str, keys: list[str], events) -> str | None:
+    def on_frame(p, key, err, payload):
+        events.put((p, key, err, payload))
+
+    return execute(command, options, Task(path, keys), on_frame).error
+
+
+def run_ray(
+    command,
+    options,
+    tasks,
+    on_frame,
+    on_outcome,
+    address: str | None,
+    cpus_per_task: int,
+    local_cpus: int | None,
+    quiet: bool,
+) -> RunResult:
+    try:
+        import ray
+        from ray.util.queue import Empty, Queue
+    except ImportError as e:
+        raise RuntimeError("--ray needs Ray: pip install 'rvloss[ray]'") from e
+    import logging
+
+    started = False
+    if not ray.is_initialized():
+        kw: dict = dict(
+            include_dashboard=False, logging_level=logging.WARNING if quiet else logging.INFO
+        )
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=local_cpus, **kw)
+        started = True
+    res = RunResult()
+    events = Queue()
+    remote = ray.remote(num_cpus=cpus_per_task)(_ray_scene)
+    pending = {remote.remote(command, options, t.path, t.keys, events): t for t in tasks}
+
+    def drain():
+        while True:
+            try:
+                batch = events.get_nowait_batch(max(1, events.qsize()))
+            except Empty:
+                return
+            if not batch:
+                return
+            for ev in batch:
+                on_frame(*ev)
+
+    try:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.25)
+            drain()
+            for ref in done:
+                t = pending.pop(ref)
+                try:
+                    error = ray.get(ref)
+                except Exception as e:  # noqa: BLE001 - a task that died (worker crash, ...)
+                    error = f"Ray task failed: {type(e).__name__}: {e}".splitlines()[0]
+                drain()
+                out = SceneOutcome(t.path, error)
+                res.outcomes.append(out)
+                on_outcome(out)
+    except KeyboardInterrupt:
+        res.interrupted = True
+        for ref in pending:
+            ray.cancel(ref)  # KeyboardInterrupt in the task: it drops its temporary copy
+        try:
+            ray.wait(list(pending), num_returns=len(pending), timeout=30)
+        except Exception:  # noqa: BLE001
+            pass
+    finally:
+        try:
+            ray.kill(events.actor)
+        except Exception:  # noqa: BLE001
+            pass
+        if started:
+            ray.shutdown()
+    return res
+
+
+def default_threads(workers: int) -> int:
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return max(1, cpus // max(1, workers))

@@ -1,0 +1,133 @@
+"""Helpers of the dataset-tool tests (test_datasets*.py): synthetic datasets written once per
+session, running ``python -m rvloss``, reading every dataset of a scene file, and stopping a
+run in the middle of a scene."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+SHARED = REPO.parent / "shared"
+AV2_DEMO = SHARED / "data" / "av2-demo"
+
+#: The session's synthetic dataset: 3 scenes of 6 frames, the sensor driving and turning.
+SCENES, FRAMES = 3, 6
+
+
+def spec(**kw):
+    from rvloss.datasets.synthetic import SceneSpec
+
+    return SceneSpec(**{"frames": FRAMES, **kw})
+
+
+def pristine(base: Path, name: str = "pristine", scenes: int = SCENES, **kw) -> Path:
+    """A synthetic dataset written once under ``base`` (the session's temporary folder);
+    never modified by tests: copy() it."""
+    from rvloss.datasets import synthetic
+
+    d = base / name
+    done = d / ".complete"
+    if not done.exists():
+        shutil.rmtree(d, ignore_errors=True)
+        synthetic.write_dataset(d, scenes, spec(**kw))
+        done.touch()
+    return d
+
+
+def copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(".complete"))
+    return dst
+
+
+def rvloss_cmd(*args) -> list[str]:
+    return [sys.executable, "-m", "rvloss", *map(str, args)]
+
+
+def run_cli(*args, timeout: float = 300, check_rc: int | None = 0):
+    p = subprocess.run(rvloss_cmd(*args), capture_output=True, text=True, timeout=timeout, cwd=REPO)
+    if check_rc is not None:
+        assert p.returncode == check_rc, (
+            f"rvloss {' '.join(map(str, args))}: exit {p.returncode}\n"
+            f"stdout:\n{p.stdout}\nstderr:\n{p.stderr}"
+        )
+    return p
+
+
+def scene_files(d: Path) -> list[Path]:
+    return sorted(p for p in d.iterdir() if p.suffix == ".h5" and not p.name.startswith("."))
+
+
+def temp_files(d: Path) -> list[Path]:
+    return sorted(p for p in d.iterdir() if ".rvloss-" in p.name)
+
+
+def read_all(path: Path) -> dict:
+    """{frame/name: array} of every dataset of a scene file (and its attributes)."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                out[name] = obj[()]
+                for k, v in obj.attrs.items():
+                    out[f"{name}@{k}"] = v
+
+        f.visititems(visit)
+    return out
+
+
+def same_bytes(a: Path, b: Path) -> bool:
+    return a.read_bytes() == b.read_bytes()
+
+
+def assert_same_datasets(a: Path, b: Path) -> None:
+    da, db = read_all(a), read_all(b)
+    assert sorted(da) == sorted(db), f"{a} vs {b}: datasets differ"
+    for k in da:
+        x, y = np.asarray(da[k]), np.asarray(db[k])
+        assert x.dtype == y.dtype and x.shape == y.shape, k
+        assert x.tobytes() == y.tobytes(), f"{a.name}:{k} differs"
+
+
+def frame_keys(path: Path) -> list[str]:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return sorted((k for k in f.keys()), key=int)
+
+
+def stop_mid_scene(proc: subprocess.Popen, d: Path, timeout: float = 120):
+    """Waits until some process of the run works on a scene of ``d`` (its temporary copy
+    exists), freezes that process with SIGSTOP and returns (pid, temp file) once the copy is
+    confirmed to still exist while it is frozen: the process is then between the copy and the
+    swap of that scene. The caller sends its signal and SIGCONT."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(
+                f"the run ended (exit {proc.returncode}) before a scene could be interrupted"
+            )
+        for t in temp_files(d):
+            try:
+                pid = int(t.name.rsplit("-", 2)[-2])
+            except ValueError:
+                continue
+            try:
+                os.kill(pid, signal.SIGSTOP)
+            except ProcessLookupError:
+                continue
+            if t.exists():
+                return pid, t
+            os.kill(pid, signal.SIGCONT)
+        time.sleep(0.002)
+    raise AssertionError("no scene was worked on in time")

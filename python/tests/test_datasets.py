@@ -1,0 +1,783 @@
+"""rvloss cluster / refine / eval on OpenSceneFlow's layout (issue 14): the layout and the pose
+convention, cluster against the hdbscan package, refine against rvloss.refine called directly,
+eval against the official evaluator, --workers 2 against a serial run, a worker killed and
+Ctrl-C mid-scene, broken frames and files, resuming. Ray runs are in test_datasets_ray.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import rvloss
+from datasets_util import (
+    AV2_DEMO,
+    REPO,
+    assert_same_datasets,
+    copy,
+    frame_keys,
+    pristine,
+    read_all,
+    run_cli,
+    rvloss_cmd,
+    same_bytes,
+    scene_files,
+    stop_mid_scene,
+    temp_files,
+)
+from rvloss.datasets import atomic, layout, synthetic
+from rvloss.datasets.progress import Progress
+
+FLOW = "flow_est"
+OUTPUTS = (f"{FLOW}_rvloss_rigid", f"{FLOW}_rvloss_free")
+
+
+@pytest.fixture(scope="session")
+def base(tmp_path_factory) -> Path:
+    return tmp_path_factory.getbasetemp()
+
+
+@pytest.fixture(scope="session")
+def data(base) -> Path:
+    return pristine(base)
+
+
+@pytest.fixture(scope="session")
+def reference(base, data) -> Path:
+    """The pristine dataset after a serial ``cluster`` then ``refine``: the outputs every other
+    run is compared with."""
+    d = base / "reference"
+    if not d.exists():
+        copy(data, d)
+        run_cli("cluster", d, "--quiet")
+        run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    return d
+
+
+# --- the layout and the frame/pose convention ---------------------------------------------
+
+
+def test_synthetic_files_have_opensceneflow_layout(data):
+    expected = {
+        "lidar": (np.float32, 2),
+        "pose": (np.float32, 2),
+        "ground_mask": (np.bool_, 1),
+        "lidar_id": (np.uint8, 1),
+        "lidar_dt": (np.float32, 1),
+    }
+    truth = {
+        "flow": (np.float32, 2),
+        "flow_is_valid": (np.bool_, 1),
+        "flow_category_indices": (np.uint8, 1),
+        "flow_instance_id": (np.int16, 1),
+        "ego_motion": (np.float32, 2),
+        FLOW: (np.float32, 2),
+    }
+    for path in scene_files(data):
+        with h5py.File(path, "r") as f:
+            keys = list(f.keys())
+            assert keys == sorted(keys, key=int) and len(keys) == 6
+            stamps = [int(k) for k in keys]
+            assert all(b - a == 100_000_000 for a, b in zip(stamps, stamps[1:]))
+            for i, k in enumerate(keys):
+                g = f[k]
+                want = {**expected, **(truth if i + 1 < len(keys) else {})}
+                assert set(g.keys()) == set(want), (path, k, set(g.keys()))
+                n = g["lidar"].shape[0]
+                assert g["lidar"].shape == (n, 3) and g["pose"].shape == (4, 4)
+                for name, (dtype, ndim) in want.items():
+                    assert g[name].dtype == dtype and g[name].ndim == ndim, (name, g[name].dtype)
+                    if ndim == 1:
+                        assert g[name].shape == (n,)
+                    elif name not in ("pose", "ego_motion"):
+                        assert g[name].shape == (n, 3)
+                # The sensor moves: poses are not the identity and not all equal.
+                assert np.abs(g["pose"][:3, 3]).max() > 100
+
+
+def test_pose_convention_static_world(base):
+    """A static world seen from a moving sensor: the stored total flow is the ego-motion flow
+    T(p) - p with T = inv(pose[t+1]) @ pose[t], so after compensation static points have flow
+    ~0 and frame t's points land on frame t+1's surfaces; the other order of the poses does
+    not."""
+    d = pristine(base, "static_world", scenes=1, num_moving=0, num_pedestrians=0, seed=7)
+    path = scene_files(d)[0]
+    with h5py.File(path, "r") as f:
+        keys = layout.frame_keys(f)
+        for k0, k1 in zip(keys, keys[1:]):
+            fr0, fr1 = layout.Frame(f[k0], k0), layout.Frame(f[k1], k1)
+            t, ego_flow = layout.compensation(fr0, fr1)
+            gt = f[k0]["flow"][()].astype(np.float64)
+            assert np.linalg.norm(ego_flow, axis=1).mean() > 0.5  # the sensor moved ~0.8 m
+            residual = np.linalg.norm(gt - ego_flow, axis=1)
+            assert residual.max() < 2e-3, residual.max()  # float32 poses of city coordinates
+            wrong = layout.ego_motion(fr1.pose, fr0.pose)
+            p0 = fr0.lidar.astype(np.float64)
+            assert np.median(np.linalg.norm(gt - (layout.transform(p0, wrong) - p0), axis=1)) > 1
+            # Frame t moved by T lies on frame t+1's points (ground included).
+            from scipy.spatial import cKDTree
+
+            ng0, ng1 = ~fr0.ground, ~fr1.ground
+            tree = cKDTree(fr1.lidar[ng1].astype(np.float64))
+            before = np.median(tree.query(p0[ng0])[0])
+            after = np.median(tree.query(layout.transform(p0[ng0], t))[0])
+            assert after < 0.5 * before, (after, before)
+            # The stored ego_motion (from float64 poses) is the same T up to the rounding of
+            # float32 poses in city coordinates (~1e-4 m).
+            np.testing.assert_allclose(f[k0]["ego_motion"][()], t, atol=2e-4)
+
+
+def test_refine_static_world_gives_zero_flow_after_compensation(base, tmp_path):
+    """Refining the pure ego-motion flow of a static world: the refined flows stay the
+    ego-motion flow (their compensated residual is ~0 on the static points)."""
+    d = copy(
+        pristine(base, "static_world", scenes=1, num_moving=0, num_pedestrians=0, seed=7),
+        tmp_path / "d",
+    )
+    path = scene_files(d)[0]
+    with h5py.File(path, "r+") as f:
+        keys = layout.frame_keys(f)
+        for k0, k1 in zip(keys, keys[1:]):
+            _, ego = layout.compensation(layout.Frame(f[k0], k0), layout.Frame(f[k1], k1))
+            f[k0].create_dataset("ego_only", data=ego.astype(np.float32))
+    run_cli("refine", d, "--flow-key", "ego_only", "--quiet")
+    with h5py.File(path, "r") as f:
+        keys = layout.frame_keys(f)
+        for k0, k1 in zip(keys, keys[1:]):
+            _, ego = layout.compensation(layout.Frame(f[k0], k0), layout.Frame(f[k1], k1))
+            ng = ~f[k0]["ground_mask"][()]
+            for name in ("ego_only_rvloss_rigid", "ego_only_rvloss_free"):
+                r = np.linalg.norm(f[k0][name][()].astype(np.float64) - ego, axis=1)
+                assert np.median(r[ng]) < 0.02 and np.percentile(r[ng], 90) < 0.05, (
+                    name,
+                    r[ng].max(),
+                )
+
+
+# --- cluster --------------------------------------------------------------------------------
+
+
+def _ari(a, b) -> float:
+    from sklearn.metrics import adjusted_rand_score
+
+    return adjusted_rand_score(a, b)
+
+
+def _package_cluster(pc0: np.ndarray, ground: np.ndarray) -> np.ndarray:
+    """OpenSceneFlow's step (process.py), verbatim in what it computes."""
+    from hdbscan import HDBSCAN
+
+    out = np.zeros(pc0.shape[0], dtype=np.int16)
+    out[ground == 0] = (
+        HDBSCAN(min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.1).fit_predict(
+            pc0[ground == 0]
+        )
+        + 1
+    )
+    return out
+
+
+def _check_cluster_frame(g, key):
+    lidar = g["lidar"][()][:, :3]
+    ground = g["ground_mask"][()]
+    ours = g["cluster"][()]
+    assert ours.dtype == np.int16 and ours.shape == ground.shape
+    assert (ours[ground] == 0).all() and ours.min() >= 0
+    labels = np.unique(ours[~ground])
+    assert labels.size > 3, key  # several clusters: not a degenerate comparison
+    assert np.array_equal(labels[labels > 0], np.arange(1, labels.max() + 1))
+    theirs = _package_cluster(lidar, ground)
+    ari = _ari(ours[~ground], theirs[~ground])
+    assert ari >= 0.99, (key, ari)
+    # Same int16 encoding: the noise (0) agrees except for a few tie points.
+    assert np.mean((ours[~ground] == 0) != (theirs[~ground] == 0)) < 0.01
+    # And exactly rvloss.hdbscan with OpenSceneFlow's settings, + 1.
+    direct = rvloss.hdbscan(
+        lidar[~ground].astype(np.float64), min_cluster_size=20, cluster_selection_epsilon=0.7
+    )
+    assert np.array_equal(ours[~ground], (np.asarray(direct) + 1).astype(np.int16))
+    return ari
+
+
+def test_cluster_matches_hdbscan_package(reference):
+    aris = []
+    for path in scene_files(reference):
+        with h5py.File(path, "r") as f:
+            for key in layout.frame_keys(f):
+                aris.append(_check_cluster_frame(f[key], key))
+    assert len(aris) == 18
+    print(f"cluster vs hdbscan package: {len(aris)} frames, min ARI {min(aris):.5f}")
+
+
+def test_cluster_on_av2_demo(tmp_path):
+    if not (AV2_DEMO / "pc0.npy").exists():
+        pytest.skip(f"{AV2_DEMO} not found (the av2-demo cases need ../shared/data/av2-demo)")
+    d = tmp_path / "av2"
+    d.mkdir()
+    synthetic.write_av2_demo_scene(d / "demo.h5", AV2_DEMO)
+    run_cli("cluster", d, "--quiet")
+    with h5py.File(d / "demo.h5", "r") as f:
+        for key in layout.frame_keys(f):
+            _check_cluster_frame(f[key], key)
+
+
+def test_cluster_edge_frames(tmp_path):
+    """All-ground and almost-empty frames: cluster writes zeros (noise) there."""
+    d = tmp_path / "d"
+    d.mkdir()
+    rng = np.random.default_rng(3)
+    with h5py.File(d / "edge.h5", "w") as f:
+        for i, (n, ground) in enumerate([(500, 1.0), (0, 0.0), (7, 0.0), (300, 0.0)]):
+            g = f.create_group(str(1000 + i))
+            g.create_dataset("lidar", data=rng.uniform(-5, 5, (n, 3)).astype(np.float32))
+            g.create_dataset("ground_mask", data=rng.uniform(size=n) < ground)
+            g.create_dataset("pose", data=np.eye(4, dtype=np.float32))
+    run_cli("cluster", d, "--quiet")
+    with h5py.File(d / "edge.h5", "r") as f:
+        for key in layout.frame_keys(f):
+            c = f[key]["cluster"][()]
+            assert c.dtype == np.int16 and c.shape == (f[key]["lidar"].shape[0],)
+            if key in ("1000", "1001", "1002"):
+                assert (c == 0).all()
+
+
+# --- refine ----------------------------------------------------------------------------------
+
+
+def _independent_refine(path: Path, flow_key: str, cluster_key: str = "cluster") -> dict:
+    """rvloss.refine called directly on each frame pair, with the convention of docs/datasets.md
+    written out here: T = inv(pose[t+1]) @ pose[t] in float64 (rigid inverse), points moved
+    element by element, F0 = stored flow - (T(p) - p), clusters = cluster - 1, ground rows keep
+    the stored flow."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        keys = sorted(f.keys(), key=int)
+        for k0, k1 in zip(keys, keys[1:]):
+            g0, g1 = f[k0], f[k1]
+            if flow_key not in g0:
+                continue
+            pc0 = g0["lidar"][()][:, :3].astype(np.float64)
+            pc1 = g1["lidar"][()][:, :3].astype(np.float64)
+            ng0, ng1 = ~g0["ground_mask"][()].astype(bool), ~g1["ground_mask"][()].astype(bool)
+            pose0, pose1 = g0["pose"][()].astype(np.float64), g1["pose"][()].astype(np.float64)
+            inv1 = np.eye(4)
+            inv1[:3, :3] = pose1[:3, :3].T
+            inv1[:3, 3] = -pose1[:3, :3].T @ pose1[:3, 3]
+            t = inv1 @ pose0
+            moved = (
+                pc0[:, 0:1] * t[:3, 0] + pc0[:, 1:2] * t[:3, 1] + pc0[:, 2:3] * t[:3, 2] + t[:3, 3]
+            )
+            ego = moved - pc0
+            flow = g0[flow_key][()].astype(np.float64)
+            c0 = g0[cluster_key][()][ng0].astype(np.int32) - 1
+            rigid, free = rvloss.refine(moved[ng0], pc1[ng1], (flow - ego)[ng0], c0)
+            r, fr = flow.copy(), flow.copy()
+            r[ng0] = np.asarray(rigid) + ego[ng0]
+            fr[ng0] = np.asarray(free) + ego[ng0]
+            out[k0] = (r.astype(np.float32), fr.astype(np.float32))
+    return out
+
+
+def test_refine_bit_identical_to_rvloss_refine(reference):
+    n = 0
+    for path in scene_files(reference):
+        expected = _independent_refine(path, FLOW)
+        assert len(expected) == 5
+        with h5py.File(path, "r") as f:
+            for key, (rigid, free) in expected.items():
+                g = f[key]
+                for name, want in zip(OUTPUTS, (rigid, free)):
+                    got = g[name][()]
+                    assert got.dtype == np.float32 and got.shape == want.shape
+                    assert got.tobytes() == want.tobytes(), (path.name, key, name)
+                ground = g["ground_mask"][()]
+                assert np.array_equal(g[OUTPUTS[0]][()][ground], g[FLOW][()][ground])
+                # The refinement changed the non-ground flow (not a copy of the input).
+                assert np.abs(g[OUTPUTS[0]][()][~ground] - g[FLOW][()][~ground]).max() > 0.01
+                n += 1
+            assert OUTPUTS[0] not in f[layout.frame_keys(f)[-1]]  # the last frame has no pair
+    assert n == 15
+
+
+def test_refine_improves_the_flow(reference, tmp_path):
+    rep = json.loads(
+        run_cli("eval", reference, "--flow-key", FLOW, "--json", "-", "--quiet").stdout
+    )
+    res = rep["results"]
+    assert set(res) == {FLOW, *OUTPUTS}
+    assert (
+        res[OUTPUTS[0]]["three_way"]["foreground_dynamic"]
+        < res[FLOW]["three_way"]["foreground_dynamic"]
+    )
+
+
+def test_refine_computes_missing_clusters_like_cluster(data, reference, tmp_path):
+    d = copy(data, tmp_path / "d")
+    p = run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    assert "15 frames written" in p.stderr
+    for a, b in zip(scene_files(d), scene_files(reference)):
+        da, db = read_all(a), read_all(b)
+        assert not any(k.endswith("/cluster") for k in da)  # computed, not written
+        for k, v in da.items():
+            if "@" not in k:
+                assert np.asarray(v).tobytes() == np.asarray(db[k]).tobytes(), k
+
+
+def test_refine_on_av2_demo_matches_rvloss_refine(tmp_path):
+    if not (AV2_DEMO / "pc0.npy").exists():
+        pytest.skip(f"{AV2_DEMO} not found (the av2-demo cases need ../shared/data/av2-demo)")
+    d = tmp_path / "av2"
+    d.mkdir()
+    synthetic.write_av2_demo_scene(d / "demo.h5", AV2_DEMO)
+    run_cli("cluster", d, "--quiet")
+    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    ((rigid, free),) = _independent_refine(d / "demo.h5", FLOW).values()
+    with h5py.File(d / "demo.h5", "r") as f:
+        key = layout.frame_keys(f)[0]
+        assert f[key][OUTPUTS[0]][()].tobytes() == rigid.tobytes()
+        assert f[key][OUTPUTS[1]][()].tobytes() == free.tobytes()
+
+
+# --- eval -----------------------------------------------------------------------------------
+
+
+def _load_metrics_parity():
+    spec_ = importlib.util.spec_from_file_location(
+        "metrics_parity", REPO / "tests" / "parity" / "metrics_parity.py"
+    )
+    mod = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(mod)
+    return mod
+
+
+def _official_frames(paths, flow_key: str) -> list[dict]:
+    """The evaluated frames as the official evaluator gets them, built here from the raw files:
+    flow_is_valid & ~ground (& eval_mask), flows less T(p) - p, category - 1."""
+    frames = []
+    for path in paths:
+        with h5py.File(path, "r") as f:
+            keys = sorted(f.keys(), key=int)
+            for k0, k1 in zip(keys, keys[1:]):
+                g = f[k0]
+                if "flow" not in g:
+                    continue
+                pc0 = g["lidar"][()][:, :3]
+                p = pc0.astype(np.float64)
+                pose0, pose1 = (
+                    g["pose"][()].astype(np.float64),
+                    f[k1]["pose"][()].astype(np.float64),
+                )
+                t = np.linalg.inv(pose1) @ pose0
+                ego = p @ t[:3, :3].T + t[:3, 3] - p
+                mask = g["flow_is_valid"][()] & ~g["ground_mask"][()].astype(bool)
+                if "eval_mask" in g:
+                    mask &= g["eval_mask"][()]
+                pred = (g[flow_key][()].astype(np.float64) - ego)[mask].astype(np.float32)
+                gt = (g["flow"][()].astype(np.float64) - ego)[mask].astype(np.float32)
+                cls = g["flow_category_indices"][()].astype(np.int32)[mask] - 1
+                frames.append(
+                    dict(
+                        pc=pc0[mask],
+                        pred=pred,
+                        gt=gt,
+                        classes=cls,
+                        valid=np.ones(int(mask.sum()), bool),
+                    )
+                )
+    return frames
+
+
+def _compare_with_official(rep: dict, paths, tmp_path) -> float:
+    mp = _load_metrics_parity()
+    official, why = mp.import_official()
+    assert official is not None, f"the official evaluator cannot be imported: {why}"
+    import contextlib
+    import io
+    import warnings
+
+    worst = 0.0
+    for key, ours in rep["results"].items():
+        frames = _official_frames(paths, key)
+        assert ours["frames"] == len(frames)
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = mp.flatten(mp.official_metrics(official, frames, tmp_path / key))
+        mine = mp.flatten({k: v for k, v in ours.items() if k != "frames"})
+        for k, r in ref.items():
+            v = mine[k]
+            if math.isnan(r) or math.isnan(v):
+                assert math.isnan(r) and math.isnan(v), (key, k, v, r)
+                continue
+            worst = max(worst, abs(v - r))
+            assert abs(v - r) <= 1e-4, (key, k, v, r)
+    return worst
+
+
+def test_eval_matches_official_evaluator(reference, base, tmp_path):
+    # One more scene with an eval_mask, as OpenSceneFlow's val split has.
+    d = copy(reference, tmp_path / "d")
+    extra = pristine(base, "with_eval_mask", scenes=1, seed=11, eval_mask=True)
+    for p in scene_files(extra):
+        (d / "masked.h5").write_bytes(p.read_bytes())
+    out = tmp_path / "metrics.json"
+    p = run_cli("eval", d, "--flow-key", FLOW, "--json", out)
+    rep = json.loads(out.read_text())
+    assert rep["convention"] == "official" and rep["failed"] == []
+    assert rep["results"][FLOW]["frames"] == 20
+    for name in (FLOW, *OUTPUTS):
+        assert name in p.stdout  # the table
+    worst = _compare_with_official(rep, scene_files(d), tmp_path)
+    print(f"eval vs official evaluator: largest difference {worst:.2e}")
+    # Pooled, not a mean of per-frame values: the per-frame mean differs.
+    frames = _official_frames(scene_files(d), FLOW)
+    per_frame = [rvloss.metrics.evaluate(f["pc"], f["pred"], f["gt"], f["classes"]) for f in frames]
+    mean_fd = np.nanmean([r["three_way"]["foreground_dynamic"] for r in per_frame])
+    assert abs(mean_fd - rep["results"][FLOW]["three_way"]["foreground_dynamic"]) > 1e-6
+
+
+def test_eval_on_av2_demo_matches_official(tmp_path):
+    if not (AV2_DEMO / "pc0.npy").exists():
+        pytest.skip(f"{AV2_DEMO} not found (the av2-demo cases need ../shared/data/av2-demo)")
+    d = tmp_path / "av2"
+    d.mkdir()
+    synthetic.write_av2_demo_scene(d / "demo.h5", AV2_DEMO)
+    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    rep = json.loads(run_cli("eval", d, "--flow-key", FLOW, "--json", "-", "--quiet").stdout)
+    assert set(rep["results"]) == {FLOW, *OUTPUTS}
+    _compare_with_official(rep, scene_files(d), tmp_path)
+
+
+# --- workers, interruptions, broken data, resuming -----------------------------------------
+
+
+def test_workers_2_byte_identical_to_serial(data, reference, tmp_path):
+    d = copy(data, tmp_path / "d")
+    run_cli("cluster", d, "--workers", "2", "--quiet")
+    run_cli("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet")
+    for a, b in zip(scene_files(d), scene_files(reference)):
+        assert same_bytes(a, b), a.name
+    assert temp_files(d) == []
+
+
+def test_resume_skips_done_frames_and_overwrite_recomputes(reference, tmp_path):
+    d = copy(reference, tmp_path / "d")
+    stamps = [os.stat(p).st_mtime_ns for p in scene_files(d)]
+    p = run_cli("refine", d, "--flow-key", FLOW)
+    assert "0 frames written, 15 skipped" in p.stderr
+    assert [os.stat(p).st_mtime_ns for p in scene_files(d)] == stamps  # not even rewritten
+    p = run_cli("cluster", d, "--overwrite", "--quiet")
+    assert "18 frames written" in p.stderr
+    for a, b in zip(scene_files(d), scene_files(reference)):
+        assert_same_datasets(a, b)
+
+
+def _run_and_interrupt(args, d: Path, sig: int):
+    """Starts ``rvloss ARGS``, stops the process working on a scene of ``d`` mid-scene, sends
+    it ``sig`` and returns (exit status, stderr, interrupted pid, temp file)."""
+    proc = subprocess.Popen(
+        rvloss_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO
+    )
+    try:
+        pid, temp = stop_mid_scene(proc, d)
+        if sig == signal.SIGINT and pid == proc.pid:
+            os.kill(pid, signal.SIGINT)
+        else:
+            os.kill(pid, sig)
+        os.kill(pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, err, pid, temp
+
+
+def _readable_and_either_untouched_or_complete(d: Path, before: Path, after: Path):
+    for p in scene_files(d):
+        read_all(p)  # opens and reads every dataset: not corrupt
+        b, a = before / p.name, after / p.name
+        assert same_bytes(p, b) or same_bytes(p, a), p.name
+
+
+def _slow_dataset(base):
+    # Enough frames per scene that a scene is surely being worked on when looked at.
+    return pristine(base, "slow", scenes=4, frames=8, seed=21)
+
+
+@pytest.fixture(scope="session")
+def slow_reference(base):
+    d = base / "slow_reference"
+    if not d.exists():
+        copy(_slow_dataset(base), d)
+        run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    return d
+
+
+def test_killed_worker_mid_scene_then_resume(base, slow_reference, tmp_path):
+    src = _slow_dataset(base)
+    d = copy(src, tmp_path / "d")
+    args = ("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet")
+    rc, err, pid, temp = _run_and_interrupt(args, d, signal.SIGKILL)
+    assert rc == 1, err
+    assert f"worker process {pid} was killed by SIGKILL" in err, err
+    scene = temp.name[1:].split(".rvloss-")[0]
+    assert f"{scene}: worker process" in err
+    _readable_and_either_untouched_or_complete(d, src, slow_reference)
+    assert same_bytes(d / scene, src / scene)  # the killed scene: nothing written
+    # The run went on: the other scenes are done.
+    assert sum(same_bytes(p, slow_reference / p.name) for p in scene_files(d)) >= 3
+    run_cli("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet")
+    for p in scene_files(d):
+        assert same_bytes(p, slow_reference / p.name), p.name
+    assert temp_files(d) == []  # the killed worker's copy was removed
+
+
+def test_ctrl_c_mid_scene_then_resume(base, slow_reference, tmp_path):
+    src = _slow_dataset(base)
+    d = copy(src, tmp_path / "d")
+    rc, err, pid, _ = _run_and_interrupt(
+        ("refine", d, "--flow-key", FLOW, "--quiet"), d, signal.SIGINT
+    )
+    assert rc == 130, err
+    assert "INTERRUPTED" in err
+    assert temp_files(d) == []  # Ctrl-C removes the copy
+    _readable_and_either_untouched_or_complete(d, src, slow_reference)
+    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    for p in scene_files(d):
+        assert same_bytes(p, slow_reference / p.name), p.name
+
+
+def test_ctrl_c_with_workers(base, slow_reference, tmp_path):
+    src = _slow_dataset(base)
+    d = copy(src, tmp_path / "d")
+    proc = subprocess.Popen(
+        rvloss_cmd("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
+    pid, _ = stop_mid_scene(proc, d)
+    os.kill(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C reaches the main process
+    os.kill(pid, signal.SIGCONT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert temp_files(d) == []
+    _readable_and_either_untouched_or_complete(d, src, slow_reference)
+
+
+def test_main_process_killed_mid_scene_then_resume(base, slow_reference, tmp_path):
+    src = _slow_dataset(base)
+    d = copy(src, tmp_path / "d")
+    rc, _, _, temp = _run_and_interrupt(
+        ("refine", d, "--flow-key", FLOW, "--quiet"), d, signal.SIGKILL
+    )
+    assert rc == -signal.SIGKILL
+    assert temp.exists()  # left behind by SIGKILL ...
+    _readable_and_either_untouched_or_complete(d, src, slow_reference)
+    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    assert temp_files(d) == []  # ... and removed by the next run
+    for p in scene_files(d):
+        assert same_bytes(p, slow_reference / p.name), p.name
+
+
+def _break(d: Path):
+    """scene_001: NaN in frame 2's lidar; scene_002: frame 1 without ground_mask, frame 3 with a
+    flow of the wrong shape; bad.h5: not an HDF5 file."""
+    keys1, keys2 = frame_keys(d / "scene_001.h5"), frame_keys(d / "scene_002.h5")
+    with h5py.File(d / "scene_001.h5", "r+") as f:
+        f[keys1[2]]["lidar"][17, 1] = np.nan
+    with h5py.File(d / "scene_002.h5", "r+") as f:
+        del f[keys2[1]]["ground_mask"]
+        del f[keys2[3]][FLOW]
+        f[keys2[3]].create_dataset(FLOW, data=np.zeros((5, 3), np.float32))
+    (d / "bad.h5").write_bytes(b"this is not an HDF5 file\n" * 10)
+    return keys1, keys2
+
+
+def test_broken_frames_reported_others_processed(data, reference, tmp_path):
+    d = copy(data, tmp_path / "d")
+    keys1, keys2 = _break(d)
+    p = run_cli("cluster", d, "--workers", "2", check_rc=1)
+    err = p.stderr
+    assert f"FAILED {d / 'scene_001.h5'} frame {keys1[2]}: dataset 'lidar' has a non-finite" in err
+    assert f"FAILED {d / 'scene_002.h5'} frame {keys2[1]}: dataset 'ground_mask' is missing" in err
+    assert f"FAILED {d / 'bad.h5'}: cannot read the file" in err
+    assert "16 frames written" in err and "2 frames failed" in err
+    for path in scene_files(d):
+        if path.name == "bad.h5":
+            continue
+        with h5py.File(path, "r") as f, h5py.File(reference / path.name, "r") as ref:
+            for key in layout.frame_keys(f):
+                bad = (path.name, key) in {("scene_001.h5", keys1[2]), ("scene_002.h5", keys2[1])}
+                assert ("cluster" in f[key]) != bad, (path.name, key)
+                if not bad:
+                    assert f[key]["cluster"][()].tobytes() == ref[key]["cluster"][()].tobytes()
+    p = run_cli("refine", d, "--flow-key", FLOW, check_rc=1)
+    assert f"frame {keys1[1]}: following frame {keys1[2]}: dataset 'lidar'" in p.stderr
+    assert f"frame {keys2[3]}: dataset '{FLOW}' has shape (5, 3), expected" not in p.stderr
+    assert f"frame {keys2[3]}: dataset '{FLOW}' has 5 rows, 'lidar' has" in p.stderr
+    # A second run retries only what is missing.
+    p = run_cli("cluster", d, check_rc=1)
+    assert "0 frames written, 16 skipped" in p.stderr and "2 frames failed" in p.stderr
+    p = run_cli("eval", d, "--flow-key", FLOW, "--quiet", check_rc=1)
+    assert f"frame {keys2[3]}: dataset 'flow' has" not in p.stderr
+    assert f"FAILED {d / 'scene_002.h5'} frame {keys2[3]}" in p.stderr
+
+
+def test_unopenable_scene_in_worker_is_reported(data, tmp_path):
+    """A file that breaks after planning (truncated): that scene fails, the others finish."""
+    d = copy(data, tmp_path / "d")
+    scene = d / "scene_001.h5"
+    cmd = rvloss_cmd("cluster", d, "--quiet")
+    # Truncate while the run starts: plan() may or may not see it; either way it is reported.
+    raw = scene.read_bytes()
+    scene.write_bytes(raw[: len(raw) // 3])
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert p.returncode == 1
+    assert f"FAILED {scene}" in p.stderr
+    assert "12 frames written" in p.stderr
+    assert temp_files(d) == []
+
+
+def test_usage_errors(data, tmp_path):
+    assert (
+        run_cli("cluster", tmp_path / "missing", check_rc=2)
+        .stderr.strip()
+        .endswith("is not a folder")
+    )
+    assert "no scene 'nope'" in run_cli("cluster", data, "--scenes", "nope", check_rc=2).stderr
+    run_cli("cluster", data, "--workers", "0", check_rc=2)
+    run_cli("refine", data, check_rc=2)  # --flow-key is required
+    run_cli("refine", data, "--flow-key", FLOW, "--voting-step", "0", check_rc=2)
+    run_cli("eval", data, "--flow-key", FLOW, "--json", tmp_path / "no" / "x.json", check_rc=2)
+    run_cli("cluster", data, "--workers", "2", "--ray", check_rc=2)
+
+
+def test_scenes_option_and_quiet(data, tmp_path):
+    d = copy(data, tmp_path / "d")
+    p = run_cli("cluster", d, "--scenes", "scene_002", "scene_000.h5", "--quiet")
+    assert "frames/s" not in p.stderr and "12 frames written" in p.stderr
+    with h5py.File(d / "scene_001.h5", "r") as f:
+        assert all("cluster" not in f[k] for k in f)
+    p = run_cli("cluster", d)
+    assert "frames/s" in p.stderr and "6 frames written" in p.stderr
+
+
+def test_eval_without_predictions_reports_frames(data, tmp_path):
+    d = copy(data, tmp_path / "d")
+    p = run_cli("eval", d, "--flow-key", "no_such_flow", "--quiet", check_rc=1)
+    assert "dataset 'no_such_flow' is missing" in p.stderr
+    assert "no frame was evaluated" in p.stderr
+
+
+def test_console_script_installed():
+    import shutil
+    import sys
+
+    exe = Path(sys.executable).parent / "rvloss"
+    assert exe.exists() or shutil.which("rvloss"), "the rvloss console script is not installed"
+    p = subprocess.run(
+        [str(exe) if exe.exists() else "rvloss", "--help"], capture_output=True, text=True
+    )
+    assert p.returncode == 0 and "cluster" in p.stdout and "refine" in p.stdout
+
+
+# --- building blocks ---------------------------------------------------------------------------
+
+
+def test_scene_update_is_all_or_nothing(data, tmp_path):
+    d = copy(data, tmp_path / "d")
+    path = scene_files(d)[0]
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError, match="boom"), atomic.SceneUpdate(path) as f:
+        f[layout.frame_keys(f)[0]].create_dataset("x", data=np.zeros(3))
+        raise RuntimeError("boom")
+    assert path.read_bytes() == before and temp_files(d) == []
+    # Changed by someone else meanwhile: refused, nothing swapped.
+    up = atomic.SceneUpdate(path)
+    with pytest.raises(RuntimeError, match="changed by someone else"), up as f:
+        f[layout.frame_keys(f)[0]].create_dataset("x", data=np.zeros(3))
+        time.sleep(0.01)
+        with open(path, "ab") as g:
+            g.write(b"")
+        os.utime(path, ns=(1, 1))
+        up.commit()
+    assert temp_files(d) == []
+    up = atomic.SceneUpdate(path)
+    with up as f:
+        f[layout.frame_keys(f)[0]].create_dataset("x", data=np.arange(3.0))
+        up.commit()
+    with h5py.File(path, "r") as f:
+        assert f[layout.frame_keys(f)[0]]["x"][()].tolist() == [0.0, 1.0, 2.0]
+    # A stale copy of an interrupted run is removed by the next update of the scene.
+    stale = atomic.temp_name(path)
+    stale.write_bytes(b"partial")
+    assert atomic.stale_temps(path) == [stale]
+    with atomic.SceneUpdate(path):
+        pass
+    assert not stale.exists()
+    assert layout.list_scenes(d) == scene_files(d)  # temporary names are never scenes
+
+
+def test_layout_reader_rejects_bad_frames(tmp_path):
+    with h5py.File(tmp_path / "x.h5", "w") as f:
+        g = f.create_group("1")
+        g.create_dataset("lidar", data=np.zeros((4, 2), np.float32))
+        g.create_dataset("ground_mask", data=np.array([0, 1, 2, 0], np.uint8))
+        g.create_dataset("pose", data=np.diag([2.0, 1, 1, 1]).astype(np.float32))
+        g.create_dataset("lidar4", data=np.ones((4, 4), np.float32))
+        g.create_dataset("gm8", data=np.array([0, 1, 1, 0], np.uint8))
+        f.create_group("notes")
+    with h5py.File(tmp_path / "x.h5", "r") as f:
+        assert layout.frame_keys(f) == ["1"]
+        g = f["1"]
+        with pytest.raises(layout.FrameError, match=r"'lidar' has shape \(4, 2\)"):
+            layout.read_points(g, "lidar", "1")
+        assert layout.read_points(g, "lidar4", "1").shape == (4, 3)  # extra columns ignored
+        with pytest.raises(layout.FrameError, match="values other than 0/1"):
+            layout.read_mask(g, "ground_mask", "1", 4)
+        assert layout.read_mask(g, "gm8", "1", 4).tolist() == [False, True, True, False]
+        with pytest.raises(layout.FrameError, match="not a rigid transform"):
+            layout.read_pose(g, "1")
+        with pytest.raises(layout.FrameError, match="'missing' is missing"):
+            layout.read_points(g, "missing", "1")
+
+
+def test_progress_bar_lines():
+    import io
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    s = Tty()
+    p = Progress(10, "rvloss cluster", stream=s)
+    p.update(4)
+    p.message("FAILED x")
+    p.update(6, failed=1)
+    p.close()
+    text = s.getvalue()
+    assert "\r\033[K" in text and "FAILED x\n" in text
+    assert "10/10 frames (100%, 1 failed)" in text and "frames/s" in text and "left" in text
+    log = io.StringIO()
+    p = Progress(3, "rvloss eval", stream=log, log_interval=1e9)
+    for _ in range(3):
+        p.update()
+    p.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 2 and lines[-1].startswith("rvloss eval [") and "3/3" in lines[-1]
+    q = io.StringIO()
+    p = Progress(3, "x", stream=q, quiet=True)
+    p.update(3)
+    p.message("m")
+    p.close()
+    assert q.getvalue() == "m\n"
