@@ -42,6 +42,31 @@ def pristine(base: Path, name: str = "pristine", scenes: int = SCENES, **kw) -> 
     return d
 
 
+def clustered(base: Path, data: Path) -> Path:
+    """``data`` after a serial ``cluster``. Written once per session under ``base``."""
+    d = base / f"{data.name}_clustered"
+    done = d / ".complete"
+    if not done.exists():
+        shutil.rmtree(d, ignore_errors=True)
+        copy(data, d)
+        run_cli("cluster", d, "--quiet")
+        done.touch()
+    return d
+
+
+def reference(base: Path, data: Path, flow_key: str = "flow_est") -> Path:
+    """``data`` after a serial ``cluster`` then ``refine``: what every other run must equal.
+    Written once per session under ``base``."""
+    d = base / f"{data.name}_reference"
+    done = d / ".complete"
+    if not done.exists():
+        shutil.rmtree(d, ignore_errors=True)
+        copy(clustered(base, data), d)
+        run_cli("refine", d, "--flow-key", flow_key, "--quiet")
+        done.touch()
+    return d
+
+
 def copy(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns(".complete"))
     return dst
@@ -51,14 +76,39 @@ def rvloss_cmd(*args) -> list[str]:
     return [sys.executable, "-m", "rvloss", *map(str, args)]
 
 
-def run_cli(*args, timeout: float = 300, check_rc: int | None = 0):
-    p = subprocess.run(rvloss_cmd(*args), capture_output=True, text=True, timeout=timeout, cwd=REPO)
-    if check_rc is not None:
-        assert p.returncode == check_rc, (
-            f"rvloss {' '.join(map(str, args))}: exit {p.returncode}\n"
-            f"stdout:\n{p.stdout}\nstderr:\n{p.stderr}"
+class Completed:
+    def __init__(self, returncode: int, stdout: str, stderr: str):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def run_cli(*args, check_rc: int | None = 0, subprocess_: bool = False, timeout: float = 300):
+    """``rvloss ARGS``, in this process (``rvloss.datasets.cli.main``, as the console script
+    calls it) or, with ``subprocess_``, as ``python -m rvloss ARGS``."""
+    if subprocess_:
+        p = subprocess.run(
+            rvloss_cmd(*args), capture_output=True, text=True, timeout=timeout, cwd=REPO,
+            check=False,
         )
-    return p
+        res = Completed(p.returncode, p.stdout, p.stderr)
+    else:
+        import contextlib
+        import io
+
+        from rvloss.datasets.cli import main
+
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                rc = main([str(a) for a in args])
+            except SystemExit as e:  # argparse
+                rc = e.code if isinstance(e.code, int) else 2
+        res = Completed(rc, out.getvalue(), err.getvalue())
+    if check_rc is not None:
+        assert res.returncode == check_rc, (
+            f"rvloss {' '.join(map(str, args))}: exit {res.returncode}\n"
+            f"stdout:\n{res.stdout}\nstderr:\n{res.stderr}"
+        )
+    return res
 
 
 def scene_files(d: Path) -> list[Path]:
@@ -103,7 +153,7 @@ def frame_keys(path: Path) -> list[str]:
     import h5py
 
     with h5py.File(path, "r") as f:
-        return sorted((k for k in f.keys()), key=int)
+        return sorted((k for k in f), key=int)
 
 
 def stop_mid_scene(proc: subprocess.Popen, d: Path, timeout: float = 120):

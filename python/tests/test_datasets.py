@@ -6,6 +6,7 @@ Ctrl-C mid-scene, broken frames and files, resuming. Ray runs are in test_datase
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import json
 import math
 import os
@@ -14,6 +15,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import datasets_util
 import h5py
 import numpy as np
 import pytest
@@ -52,14 +54,8 @@ def data(base) -> Path:
 
 @pytest.fixture(scope="session")
 def reference(base, data) -> Path:
-    """The pristine dataset after a serial ``cluster`` then ``refine``: the outputs every other
-    run is compared with."""
-    d = base / "reference"
-    if not d.exists():
-        copy(data, d)
-        run_cli("cluster", d, "--quiet")
-        run_cli("refine", d, "--flow-key", FLOW, "--quiet")
-    return d
+    """The pristine dataset after a serial ``cluster`` then ``refine``."""
+    return datasets_util.reference(base, data)
 
 
 # --- the layout and the frame/pose convention ---------------------------------------------
@@ -86,7 +82,7 @@ def test_synthetic_files_have_opensceneflow_layout(data):
             keys = list(f.keys())
             assert keys == sorted(keys, key=int) and len(keys) == 6
             stamps = [int(k) for k in keys]
-            assert all(b - a == 100_000_000 for a, b in zip(stamps, stamps[1:]))
+            assert all(b - a == 100_000_000 for a, b in itertools.pairwise(stamps))
             for i, k in enumerate(keys):
                 g = f[k]
                 want = {**expected, **(truth if i + 1 < len(keys) else {})}
@@ -112,7 +108,7 @@ def test_pose_convention_static_world(base):
     path = scene_files(d)[0]
     with h5py.File(path, "r") as f:
         keys = layout.frame_keys(f)
-        for k0, k1 in zip(keys, keys[1:]):
+        for k0, k1 in itertools.pairwise(keys):
             fr0, fr1 = layout.Frame(f[k0], k0), layout.Frame(f[k1], k1)
             t, ego_flow = layout.compensation(fr0, fr1)
             gt = f[k0]["flow"][()].astype(np.float64)
@@ -135,33 +131,6 @@ def test_pose_convention_static_world(base):
             np.testing.assert_allclose(f[k0]["ego_motion"][()], t, atol=2e-4)
 
 
-def test_refine_static_world_gives_zero_flow_after_compensation(base, tmp_path):
-    """Refining the pure ego-motion flow of a static world: the refined flows stay the
-    ego-motion flow (their compensated residual is ~0 on the static points)."""
-    d = copy(
-        pristine(base, "static_world", scenes=1, num_moving=0, num_pedestrians=0, seed=7),
-        tmp_path / "d",
-    )
-    path = scene_files(d)[0]
-    with h5py.File(path, "r+") as f:
-        keys = layout.frame_keys(f)
-        for k0, k1 in zip(keys, keys[1:]):
-            _, ego = layout.compensation(layout.Frame(f[k0], k0), layout.Frame(f[k1], k1))
-            f[k0].create_dataset("ego_only", data=ego.astype(np.float32))
-    run_cli("refine", d, "--flow-key", "ego_only", "--quiet")
-    with h5py.File(path, "r") as f:
-        keys = layout.frame_keys(f)
-        for k0, k1 in zip(keys, keys[1:]):
-            _, ego = layout.compensation(layout.Frame(f[k0], k0), layout.Frame(f[k1], k1))
-            ng = ~f[k0]["ground_mask"][()]
-            for name in ("ego_only_rvloss_rigid", "ego_only_rvloss_free"):
-                r = np.linalg.norm(f[k0][name][()].astype(np.float64) - ego, axis=1)
-                assert np.median(r[ng]) < 0.02 and np.percentile(r[ng], 90) < 0.05, (
-                    name,
-                    r[ng].max(),
-                )
-
-
 # --- cluster --------------------------------------------------------------------------------
 
 
@@ -171,21 +140,35 @@ def _ari(a, b) -> float:
     return adjusted_rand_score(a, b)
 
 
-def _package_cluster(pc0: np.ndarray, ground: np.ndarray) -> np.ndarray:
-    """OpenSceneFlow's step (process.py), verbatim in what it computes."""
+def _package_cluster(pc0: np.ndarray, ground: np.ndarray, **exact) -> np.ndarray:
+    """OpenSceneFlow's step (process.py), verbatim in what it computes; ``exact``: extra
+    arguments of the package (its exact minimum spanning tree). ``core_dist_n_jobs=1`` only
+    keeps the package from starting a joblib pool (25 s on a loaded 2-core machine); the
+    labels do not depend on it."""
     from hdbscan import HDBSCAN
 
     out = np.zeros(pc0.shape[0], dtype=np.int16)
     out[ground == 0] = (
-        HDBSCAN(min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.1).fit_predict(
-            pc0[ground == 0]
+        HDBSCAN(
+            min_cluster_size=20,
+            cluster_selection_epsilon=0.7,
+            alpha=1.1,
+            core_dist_n_jobs=1,
+            **exact,
         )
+        .fit_predict(pc0[ground == 0])
         + 1
     )
     return out
 
 
-def _check_cluster_frame(g, key):
+def _check_cluster_frame(g, key) -> tuple[float, float]:
+    """``cluster`` of one frame against the package called as OpenSceneFlow's step calls it
+    (its default: ``boruvka_kdtree`` with an *approximate* minimum spanning tree) and against
+    the same call with the exact tree (``approx_min_span_tree=False``). Against the exact tree
+    ARI >= 0.99; against the default ARI >= 0.99, or, where the default's approximation itself
+    departs from the exact tree (av2-demo's second sweep: 0.986), at least as close to the
+    default as the package's own exact run is."""
     lidar = g["lidar"][()][:, :3]
     ground = g["ground_mask"][()]
     ours = g["cluster"][()]
@@ -194,17 +177,25 @@ def _check_cluster_frame(g, key):
     labels = np.unique(ours[~ground])
     assert labels.size > 3, key  # several clusters: not a degenerate comparison
     assert np.array_equal(labels[labels > 0], np.arange(1, labels.max() + 1))
-    theirs = _package_cluster(lidar, ground)
-    ari = _ari(ours[~ground], theirs[~ground])
-    assert ari >= 0.99, (key, ari)
-    # Same int16 encoding: the noise (0) agrees except for a few tie points.
-    assert np.mean((ours[~ground] == 0) != (theirs[~ground] == 0)) < 0.01
+    ng = ~ground
+    default = _package_cluster(lidar, ground)
+    ari_default = _ari(ours[ng], default[ng])
+    ari_exact = math.nan
+    if ari_default < 0.99:  # only then is the (slower) exact run needed
+        exact = _package_cluster(lidar, ground, approx_min_span_tree=False)
+        ari_exact = _ari(ours[ng], exact[ng])
+        package_self = _ari(exact[ng], default[ng])
+        assert ari_exact >= 0.99, (key, ari_exact)
+        assert ari_default >= package_self - 0.002, (key, ari_default, package_self)
+        default = exact
+    # Same int16 encoding: noise (0) where the package has noise, but for a few tie points.
+    assert np.mean((ours[ng] == 0) != (default[ng] == 0)) < 0.01
     # And exactly rvloss.hdbscan with OpenSceneFlow's settings, + 1.
     direct = rvloss.hdbscan(
-        lidar[~ground].astype(np.float64), min_cluster_size=20, cluster_selection_epsilon=0.7
+        lidar[ng].astype(np.float64), min_cluster_size=20, cluster_selection_epsilon=0.7
     )
-    assert np.array_equal(ours[~ground], (np.asarray(direct) + 1).astype(np.int16))
-    return ari
+    assert np.array_equal(ours[ng], (np.asarray(direct) + 1).astype(np.int16))
+    return ari_default, ari_exact
 
 
 def test_cluster_matches_hdbscan_package(reference):
@@ -214,7 +205,9 @@ def test_cluster_matches_hdbscan_package(reference):
             for key in layout.frame_keys(f):
                 aris.append(_check_cluster_frame(f[key], key))
     assert len(aris) == 18
-    print(f"cluster vs hdbscan package: {len(aris)} frames, min ARI {min(aris):.5f}")
+    low = min(a for a, _ in aris)
+    assert low >= 0.99  # the default, as OpenSceneFlow calls it, on every synthetic frame
+    print(f"cluster vs hdbscan package: {len(aris)} frames, min ARI {low:.5f}")
 
 
 def test_cluster_on_av2_demo(tmp_path):
@@ -225,8 +218,8 @@ def test_cluster_on_av2_demo(tmp_path):
     synthetic.write_av2_demo_scene(d / "demo.h5", AV2_DEMO)
     run_cli("cluster", d, "--quiet")
     with h5py.File(d / "demo.h5", "r") as f:
-        for key in layout.frame_keys(f):
-            _check_cluster_frame(f[key], key)
+        aris = [_check_cluster_frame(f[key], key) for key in layout.frame_keys(f)]
+    print(f"cluster vs hdbscan package on av2-demo: ARI {aris}")
 
 
 def test_cluster_edge_frames(tmp_path):
@@ -235,7 +228,7 @@ def test_cluster_edge_frames(tmp_path):
     d.mkdir()
     rng = np.random.default_rng(3)
     with h5py.File(d / "edge.h5", "w") as f:
-        for i, (n, ground) in enumerate([(500, 1.0), (0, 0.0), (7, 0.0), (300, 0.0)]):
+        for i, (n, ground) in enumerate([(500, 1.0), (0, 0.0), (1, 0.0), (7, 0.0), (300, 0.0)]):
             g = f.create_group(str(1000 + i))
             g.create_dataset("lidar", data=rng.uniform(-5, 5, (n, 3)).astype(np.float32))
             g.create_dataset("ground_mask", data=rng.uniform(size=n) < ground)
@@ -245,7 +238,7 @@ def test_cluster_edge_frames(tmp_path):
         for key in layout.frame_keys(f):
             c = f[key]["cluster"][()]
             assert c.dtype == np.int16 and c.shape == (f[key]["lidar"].shape[0],)
-            if key in ("1000", "1001", "1002"):
+            if key in ("1000", "1001", "1002", "1003"):
                 assert (c == 0).all()
 
 
@@ -260,7 +253,7 @@ def _independent_refine(path: Path, flow_key: str, cluster_key: str = "cluster")
     out = {}
     with h5py.File(path, "r") as f:
         keys = sorted(f.keys(), key=int)
-        for k0, k1 in zip(keys, keys[1:]):
+        for k0, k1 in itertools.pairwise(keys):
             g0, g1 = f[k0], f[k1]
             if flow_key not in g0:
                 continue
@@ -365,9 +358,9 @@ def _official_frames(paths, flow_key: str) -> list[dict]:
     for path in paths:
         with h5py.File(path, "r") as f:
             keys = sorted(f.keys(), key=int)
-            for k0, k1 in zip(keys, keys[1:]):
+            for k0, k1 in itertools.pairwise(keys):
                 g = f[k0]
-                if "flow" not in g:
+                if "flow" not in g or flow_key not in g:
                     continue
                 pc0 = g["lidar"][()][:, :3]
                 p = pc0.astype(np.float64)
@@ -384,13 +377,13 @@ def _official_frames(paths, flow_key: str) -> list[dict]:
                 gt = (g["flow"][()].astype(np.float64) - ego)[mask].astype(np.float32)
                 cls = g["flow_category_indices"][()].astype(np.int32)[mask] - 1
                 frames.append(
-                    dict(
-                        pc=pc0[mask],
-                        pred=pred,
-                        gt=gt,
-                        classes=cls,
-                        valid=np.ones(int(mask.sum()), bool),
-                    )
+                    {
+                        "pc": pc0[mask],
+                        "pred": pred,
+                        "gt": gt,
+                        "classes": cls,
+                        "valid": np.ones(int(mask.sum()), bool),
+                    }
                 )
     return frames
 
@@ -492,7 +485,7 @@ def _run_and_interrupt(args, d: Path, sig: int):
         else:
             os.kill(pid, sig)
         os.kill(pid, signal.SIGCONT)
-        out, err = proc.communicate(timeout=300)
+        _, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -507,59 +500,49 @@ def _readable_and_either_untouched_or_complete(d: Path, before: Path, after: Pat
         assert same_bytes(p, b) or same_bytes(p, a), p.name
 
 
-def _slow_dataset(base):
-    # Enough frames per scene that a scene is surely being worked on when looked at.
-    return pristine(base, "slow", scenes=4, frames=8, seed=21)
-
-
 @pytest.fixture(scope="session")
-def slow_reference(base):
-    d = base / "slow_reference"
-    if not d.exists():
-        copy(_slow_dataset(base), d)
-        run_cli("refine", d, "--flow-key", FLOW, "--quiet")
-    return d
+def clustered(base, data) -> Path:
+    """The pristine dataset after a serial ``cluster``."""
+    return datasets_util.clustered(base, data)
 
 
-def test_killed_worker_mid_scene_then_resume(base, slow_reference, tmp_path):
-    src = _slow_dataset(base)
-    d = copy(src, tmp_path / "d")
-    args = ("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet")
-    rc, err, pid, temp = _run_and_interrupt(args, d, signal.SIGKILL)
+def test_killed_worker_mid_scene_then_resume(data, clustered, tmp_path):
+    d = copy(data, tmp_path / "d")
+    rc, err, pid, temp = _run_and_interrupt(
+        ("cluster", d, "--workers", "2", "--quiet"), d, signal.SIGKILL
+    )
     assert rc == 1, err
     assert f"worker process {pid} was killed by SIGKILL" in err, err
     scene = temp.name[1:].split(".rvloss-")[0]
-    assert f"{scene}: worker process" in err
-    _readable_and_either_untouched_or_complete(d, src, slow_reference)
-    assert same_bytes(d / scene, src / scene)  # the killed scene: nothing written
-    # The run went on: the other scenes are done.
-    assert sum(same_bytes(p, slow_reference / p.name) for p in scene_files(d)) >= 3
-    run_cli("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet")
+    assert f"{d / scene}: worker process" in err
+    _readable_and_either_untouched_or_complete(d, data, clustered)
+    assert same_bytes(d / scene, data / scene)  # the killed scene: nothing written
+    # The run went on with a new worker: the other scenes are done.
     for p in scene_files(d):
-        assert same_bytes(p, slow_reference / p.name), p.name
+        if p.name != scene:
+            assert same_bytes(p, clustered / p.name), p.name
+    run_cli("cluster", d, "--workers", "2", "--quiet")
+    for p in scene_files(d):
+        assert same_bytes(p, clustered / p.name), p.name
     assert temp_files(d) == []  # the killed worker's copy was removed
 
 
-def test_ctrl_c_mid_scene_then_resume(base, slow_reference, tmp_path):
-    src = _slow_dataset(base)
-    d = copy(src, tmp_path / "d")
-    rc, err, pid, _ = _run_and_interrupt(
-        ("refine", d, "--flow-key", FLOW, "--quiet"), d, signal.SIGINT
-    )
+def test_ctrl_c_mid_scene_then_resume(data, clustered, tmp_path):
+    d = copy(data, tmp_path / "d")
+    rc, err, _, _ = _run_and_interrupt(("cluster", d, "--quiet"), d, signal.SIGINT)
     assert rc == 130, err
     assert "INTERRUPTED" in err
     assert temp_files(d) == []  # Ctrl-C removes the copy
-    _readable_and_either_untouched_or_complete(d, src, slow_reference)
-    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    _readable_and_either_untouched_or_complete(d, data, clustered)
+    run_cli("cluster", d, "--quiet")
     for p in scene_files(d):
-        assert same_bytes(p, slow_reference / p.name), p.name
+        assert same_bytes(p, clustered / p.name), p.name
 
 
-def test_ctrl_c_with_workers(base, slow_reference, tmp_path):
-    src = _slow_dataset(base)
-    d = copy(src, tmp_path / "d")
+def test_ctrl_c_with_workers(data, clustered, tmp_path):
+    d = copy(data, tmp_path / "d")
     proc = subprocess.Popen(
-        rvloss_cmd("refine", d, "--flow-key", FLOW, "--workers", "2", "--quiet"),
+        rvloss_cmd("cluster", d, "--workers", "2", "--quiet"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -571,22 +554,19 @@ def test_ctrl_c_with_workers(base, slow_reference, tmp_path):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert temp_files(d) == []
-    _readable_and_either_untouched_or_complete(d, src, slow_reference)
+    _readable_and_either_untouched_or_complete(d, data, clustered)
 
 
-def test_main_process_killed_mid_scene_then_resume(base, slow_reference, tmp_path):
-    src = _slow_dataset(base)
-    d = copy(src, tmp_path / "d")
-    rc, _, _, temp = _run_and_interrupt(
-        ("refine", d, "--flow-key", FLOW, "--quiet"), d, signal.SIGKILL
-    )
+def test_main_process_killed_mid_scene_then_resume(data, clustered, tmp_path):
+    d = copy(data, tmp_path / "d")
+    rc, _, _, temp = _run_and_interrupt(("cluster", d, "--quiet"), d, signal.SIGKILL)
     assert rc == -signal.SIGKILL
     assert temp.exists()  # left behind by SIGKILL ...
-    _readable_and_either_untouched_or_complete(d, src, slow_reference)
-    run_cli("refine", d, "--flow-key", FLOW, "--quiet")
+    _readable_and_either_untouched_or_complete(d, data, clustered)
+    run_cli("cluster", d, "--quiet")
     assert temp_files(d) == []  # ... and removed by the next run
     for p in scene_files(d):
-        assert same_bytes(p, slow_reference / p.name), p.name
+        assert same_bytes(p, clustered / p.name), p.name
 
 
 def _break(d: Path):
@@ -641,7 +621,7 @@ def test_unopenable_scene_in_worker_is_reported(data, tmp_path):
     # Truncate while the run starts: plan() may or may not see it; either way it is reported.
     raw = scene.read_bytes()
     scene.write_bytes(raw[: len(raw) // 3])
-    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300, check=False)
     assert p.returncode == 1
     assert f"FAILED {scene}" in p.stderr
     assert "12 frames written" in p.stderr

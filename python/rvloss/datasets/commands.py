@@ -9,7 +9,7 @@ datasets of the frames that worked are written in one all-or-nothing update (ato
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,12 +30,13 @@ from .layout import (
 #: OpenSceneFlow's HDBSCAN step (process.py): HDBSCAN(min_cluster_size=20,
 #: cluster_selection_epsilon=0.7, alpha=1.1). The package's default algorithm (boruvka_kdtree)
 #: does not pass alpha on, so what their step writes is alpha = 1.0: that is the default here.
-CLUSTER_DEFAULTS = dict(min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.0)
+CLUSTER_DEFAULTS = {"min_cluster_size": 20, "cluster_selection_epsilon": 0.7, "alpha": 1.0}
 
 #: Frame-level failures: bad data (FrameError) and what rvloss rejects (ValueError, TypeError).
 FRAME_ERRORS = (FrameError, ValueError, TypeError)
 
-Report = Callable[[str, "str | None", Any], None]
+#: What process_scene yields per frame: frame key, error (None: done), payload.
+FrameResult = tuple[str, "str | None", Any]
 
 
 @dataclass
@@ -83,7 +84,7 @@ def cluster_labels(lidar: np.ndarray, ground: np.ndarray, options: dict) -> np.n
 
     out = np.zeros(len(lidar), np.int16)
     pts = np.ascontiguousarray(lidar[~ground], dtype=np.float64)
-    if len(pts) == 0:
+    if len(pts) < 2:  # no cluster of fewer than two points: all noise
         return out
     labels = np.asarray(
         rvloss.hdbscan(pts, **cluster_params(options), num_threads=_threads(options))
@@ -112,44 +113,44 @@ class Command:
     def provenance(self) -> dict:
         return {"command": self.name, "version": _version()}
 
-    def process_scene(self, path: str, todo: list[str], report: Report) -> None:
-        """Processes frames ``todo`` of scene ``path``; calls ``report(key, error, payload)``
-        once per frame as it is done (error None on success). Writing commands then swap the
+    def process_scene(self, path: str, todo: list[str]) -> Iterator[FrameResult]:
+        """Processes frames ``todo`` of scene ``path``, yielding ``(key, error, payload)`` for
+        each frame as it is done (error None on success). Writing commands then swap the
         datasets of the frames that worked into the file in one update. Raises when the scene
         as a whole fails (the file cannot be opened, copied, written or swapped): nothing is
-        written then, whatever was reported."""
+        written then, whatever was yielded; so does stopping the generator early."""
         import h5py
 
         if not self.writes:
             with h5py.File(path, "r") as f:
-                self._frames(f, todo, report, write=False)
+                yield from self._frames(f, todo, write=False)
             return
         update = SceneUpdate(path)
         with update as f:
-            if self._frames(f, todo, report, write=True):
+            if (yield from self._frames(f, todo, write=True)):
                 update.commit()
 
-    def _frames(self, f, todo, report, write: bool) -> int:
+    def _frames(self, f, todo, write: bool):
         keys = frame_keys(f)
         index = {k: i for i, k in enumerate(keys)}
         prov = self.provenance()
         written = 0
         for key in todo:
             if key not in index:
-                report(key, f"frame {key} is no longer in the file", None)
+                yield key, f"frame {key} is no longer in the file", None
                 continue
             try:
                 outputs, payload = self.frame(f, keys, index[key])
             except FRAME_ERRORS as e:
                 where = getattr(e, "frame", None)
                 msg = str(e) if where in (None, key) else f"following frame {where}: {e}"
-                report(key, msg, None)
+                yield key, msg, None
                 continue
             if write:
                 for name, value in outputs.items():
                     _put(f[key], name, value, prov)
                 written += 1
-            report(key, None, payload)
+            yield key, None, payload
         return written
 
 
@@ -202,15 +203,15 @@ def refine_inputs(
         c0 = (c[ng0] - 1).astype(np.int32)
     else:
         c0 = cluster_labels(fr0.lidar, fr0.ground, options)[ng0].astype(np.int32) - 1
-    return dict(
-        p0=transform(fr0.lidar[ng0], t),
-        p1=np.ascontiguousarray(fr1.lidar[ng1], dtype=np.float64),
-        f0=flow[ng0] - ego_flow[ng0],
-        c0=c0,
-        ground0=fr0.ground,
-        ego_flow=ego_flow,
-        flow=flow,
-    )
+    return {
+        "p0": transform(fr0.lidar[ng0], t),
+        "p1": np.ascontiguousarray(fr1.lidar[ng1], dtype=np.float64),
+        "f0": flow[ng0] - ego_flow[ng0],
+        "c0": c0,
+        "ground0": fr0.ground,
+        "ego_flow": ego_flow,
+        "flow": flow,
+    }
 
 
 class Refine(Command):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable
@@ -42,18 +43,30 @@ def _scene_error(e: BaseException) -> str:
     return "".join(traceback.format_exception_only(type(e), e)).strip()
 
 
-def execute(command: str, options: dict, task: Task, on_frame: FrameEvent) -> SceneOutcome:
-    """Runs one scene task here; never raises except KeyboardInterrupt/SystemExit."""
+def scene_events(command: str, options: dict, task: Task):
+    """Runs one scene task here, yielding ``("frame", path, key, error, payload)`` per frame
+    and ``("scene", path, error)`` last (error None: the scene's outputs are in place). Only
+    KeyboardInterrupt and SystemExit escape."""
     cmd = commands.make(command, options)
     try:
-        cmd.process_scene(
-            task.path, task.keys, lambda key, err, payload: on_frame(task.path, key, err, payload)
-        )
+        for key, err, payload in cmd.process_scene(task.path, task.keys):
+            yield ("frame", task.path, key, err, payload)
     except (KeyboardInterrupt, SystemExit):
         raise
     except BaseException as e:  # noqa: BLE001 - any failure of one scene is reported
-        return SceneOutcome(task.path, _scene_error(e))
-    return SceneOutcome(task.path)
+        yield ("scene", task.path, _scene_error(e))
+        return
+    yield ("scene", task.path, None)
+
+
+def execute(command: str, options: dict, task: Task, on_frame: FrameEvent) -> SceneOutcome:
+    """scene_events() with the frame events passed to ``on_frame``."""
+    for ev in scene_events(command, options, task):
+        if ev[0] == "frame":
+            on_frame(*ev[1:])
+        else:
+            return SceneOutcome(ev[1], ev[2])
+    raise AssertionError("unreachable")
 
 
 def run_serial(command, options, tasks, on_frame, on_outcome) -> RunResult:
@@ -195,11 +208,9 @@ def run_processes(command, options, tasks, on_frame, on_outcome, workers: int) -
 # --- Ray -----------------------------------------------------------------------------------
 
 
-def _ray_scene(command: str, options: dict, path: str, keys: list[str], events) -> str | None:
-    def on_frame(p, key, err, payload):
-        events.put((p, key, err, payload))
-
-    return execute(command, options, Task(path, keys), on_frame).error
+def _ray_scene(command: str, options: dict, path: str, keys: list[str]):
+    """A Ray streaming-generator task: the scene_events() of one scene."""
+    yield from scene_events(command, options, Task(path, keys))
 
 
 def run_ray(
@@ -215,64 +226,59 @@ def run_ray(
 ) -> RunResult:
     try:
         import ray
-        from ray.util.queue import Empty, Queue
     except ImportError as e:
         raise RuntimeError("--ray needs Ray: pip install 'rvloss[ray]'") from e
     import logging
 
     started = False
     if not ray.is_initialized():
-        kw: dict = dict(
-            include_dashboard=False, logging_level=logging.WARNING if quiet else logging.INFO
-        )
+        kw: dict = {
+            "include_dashboard": False,
+            "logging_level": logging.WARNING if quiet else logging.INFO,
+        }
         if address:
             ray.init(address=address, **kw)
         else:
             ray.init(num_cpus=local_cpus, **kw)
         started = True
     res = RunResult()
-    events = Queue()
     remote = ray.remote(num_cpus=cpus_per_task)(_ray_scene)
-    pending = {remote.remote(command, options, t.path, t.keys, events): t for t in tasks}
+    pending = {remote.remote(command, options, t.path, t.keys): t for t in tasks}
 
-    def drain():
-        while True:
-            try:
-                batch = events.get_nowait_batch(max(1, events.qsize()))
-            except Empty:
-                return
-            if not batch:
-                return
-            for ev in batch:
-                on_frame(*ev)
+    def finish(gen, error):
+        t = pending.pop(gen)
+        out = SceneOutcome(t.path, error)
+        res.outcomes.append(out)
+        on_outcome(out)
 
     try:
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.25)
-            drain()
-            for ref in done:
-                t = pending.pop(ref)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            for gen in ready:
                 try:
-                    error = ray.get(ref)
+                    ev = ray.get(next(gen))
+                except StopIteration:
+                    finish(gen, "the task ended without a result")
+                    continue
                 except Exception as e:  # noqa: BLE001 - a task that died (worker crash, ...)
-                    error = f"Ray task failed: {type(e).__name__}: {e}".splitlines()[0]
-                drain()
-                out = SceneOutcome(t.path, error)
-                res.outcomes.append(out)
-                on_outcome(out)
+                    finish(gen, f"Ray task failed: {type(e).__name__}: {e}".splitlines()[0])
+                    continue
+                if ev[0] == "frame":
+                    on_frame(*ev[1:])
+                else:
+                    finish(gen, ev[2])
     except KeyboardInterrupt:
         res.interrupted = True
-        for ref in pending:
-            ray.cancel(ref)  # KeyboardInterrupt in the task: it drops its temporary copy
-        try:
-            ray.wait(list(pending), num_returns=len(pending), timeout=30)
-        except Exception:  # noqa: BLE001
-            pass
+        for gen in pending:
+            ray.cancel(gen)  # KeyboardInterrupt in the task: it drops its temporary copy
+        deadline = time.monotonic() + 30
+        for gen in pending:
+            try:
+                while time.monotonic() < deadline:
+                    ray.get(next(gen), timeout=max(0.1, deadline - time.monotonic()))
+            except Exception:  # noqa: BLE001, S110 - cancelled, as asked
+                pass
     finally:
-        try:
-            ray.kill(events.actor)
-        except Exception:  # noqa: BLE001
-            pass
         if started:
             ray.shutdown()
     return res

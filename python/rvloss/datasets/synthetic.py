@@ -207,21 +207,35 @@ def _cast(spec: SceneSpec, boxes: list[Box], pose: np.ndarray, t: float, rng: np
         tg = -origin[2] / d_m[:, 2]
     g = (d_m[:, 2] < 0) & (tg > 0)
     best[g], hit[g] = tg[g], -1
+    ray_az = np.arctan2(d_m[:, 1], d_m[:, 0])
     for i, b in enumerate(boxes):
         c, yaw = b.pose(t)
-        cb, sb = math.cos(yaw), math.sin(yaw)
         ox, oy = origin[0] - c[0], origin[1] - c[1]
+        # Only rays within the azimuth range of the box's bounding circle can hit it.
+        radius, dist = math.hypot(b.half[0], b.half[1]), math.hypot(ox, oy)
+        if dist - radius > spec.max_range:
+            continue
+        if dist > radius:
+            half = math.asin(radius / dist) + 1e-9
+            diff = np.abs((ray_az - math.atan2(-oy, -ox) + math.pi) % (2 * math.pi) - math.pi)
+            cand = np.flatnonzero(diff <= half)
+        else:
+            cand = np.arange(n)
+        if cand.size == 0:
+            continue
+        dm = d_m[cand]
+        cb, sb = math.cos(yaw), math.sin(yaw)
         q = np.array([cb * ox + sb * oy, -sb * ox + cb * oy, origin[2] - b.half[2]])
         dq = np.stack(
-            [cb * d_m[:, 0] + sb * d_m[:, 1], -sb * d_m[:, 0] + cb * d_m[:, 1], d_m[:, 2]], axis=1
+            [cb * dm[:, 0] + sb * dm[:, 1], -sb * dm[:, 0] + cb * dm[:, 1], dm[:, 2]], axis=1
         )
         with np.errstate(divide="ignore", invalid="ignore"):
             t1 = (-b.half - q) / dq
             t2 = (b.half - q) / dq
         lo = np.nanmax(np.minimum(t1, t2), axis=1)
         hi = np.nanmin(np.maximum(t1, t2), axis=1)
-        ok = (lo <= hi) & (lo > 0) & (lo < best)
-        best[ok], hit[ok] = lo[ok], i
+        ok = (lo <= hi) & (lo > 0) & (lo < best[cand])
+        best[cand[ok]], hit[cand[ok]] = lo[ok], i
     keep = (hit >= -1) & (best <= spec.max_range)
     rng_noise = rng.normal(0.0, spec.range_noise, n) if spec.range_noise > 0 else np.zeros(n)
     dist = best[keep] + rng_noise[keep]
@@ -241,14 +255,14 @@ def scene_frames(spec: SceneSpec) -> list[dict]:
         pose = sensor_pose(spec, t)
         p_s, hit, p_m = _cast(spec, boxes, pose, t, rng)
         frames.append(
-            dict(
-                timestamp=FIRST_TIMESTAMP_NS + k * int(round(spec.frame_dt * 1e9)),
-                lidar=p_s,
-                pose=pose,
-                hit=hit,
-                map_points=p_m,
-                t=t,
-            )
+            {
+                "timestamp": FIRST_TIMESTAMP_NS + k * round(spec.frame_dt * 1e9),
+                "lidar": p_s,
+                "pose": pose,
+                "hit": hit,
+                "map_points": p_m,
+                "t": t,
+            }
         )
     for k, f in enumerate(frames):
         n = len(f["lidar"])
