@@ -75,6 +75,18 @@ if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ] && ! "$vpy" -c "$official" 2>/dev/
   pip_install --no-deps bucketed-scene-flow-eval==2.0.25 open3d==0.20.0
 fi
 
+# --- whole-dataset tools (docs/datasets.md): Ray, for `rvloss ... --ray` and its tests
+# (python/tests/test_datasets_ray.py run it on a local Ray cluster); h5py is Debian's above.
+if ! "$vpy" -c "import ray" 2>/dev/null; then
+  echo "setup: installing ray into $venv"
+  pip_install "ray>=2.10"
+fi
+"$vpy" -c "import ray" 2>/dev/null || {
+  echo "setup: FAILED, ray cannot be imported in $venv" >&2
+  exit 1
+}
+# --- end of the whole-dataset tools' block
+
 checks=(numpy scipy hdbscan sklearn pytest scikit_build_core nanobind torch h5py)
 [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ] && checks+=("$official")
 failed=()

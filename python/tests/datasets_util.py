@@ -86,7 +86,11 @@ def run_cli(*args, check_rc: int | None = 0, subprocess_: bool = False, timeout:
     calls it) or, with ``subprocess_``, as ``python -m rvloss ARGS``."""
     if subprocess_:
         p = subprocess.run(
-            rvloss_cmd(*args), capture_output=True, text=True, timeout=timeout, cwd=REPO,
+            rvloss_cmd(*args),
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=REPO,
             check=False,
         )
         res = Completed(p.returncode, p.stdout, p.stderr)

@@ -155,8 +155,7 @@ def _package_cluster(pc0: np.ndarray, ground: np.ndarray, **exact) -> np.ndarray
             alpha=1.1,
             core_dist_n_jobs=1,
             **exact,
-        )
-        .fit_predict(pc0[ground == 0])
+        ).fit_predict(pc0[ground == 0])
         + 1
     )
     return out

@@ -1,7 +1,7 @@
 """``--ray``: the dataset tools as Ray tasks, one per scene, on a local Ray cluster of 2 CPUs
 started once for this file (``ray start --head --block``, stopped at the end by ending that
-process, so that no other Ray on the machine is touched), and once with a local instance of
-its own (``--ray`` without an address). Outputs must be byte-identical to a serial run."""
+process, so that no other Ray on the machine is touched). Outputs must be byte-identical to a
+serial run."""
 
 from __future__ import annotations
 
@@ -180,11 +180,11 @@ def test_ray_eval_equals_serial_eval(ray_address, reference, tmp_path):
     assert set(ray["results"]) == {FLOW, f"{FLOW}_rvloss_rigid", f"{FLOW}_rvloss_free"}
 
 
-def test_ray_local_instance(data, reference, tmp_path):
-    """``--ray`` without an address starts (and stops) a Ray instance of its own."""
-    pytest.importorskip("ray", reason="Ray is not installed (scripts/setup.sh installs it)")
+def test_ray_without_address_uses_ray_address(ray_address, base, data, tmp_path):
+    """``--ray`` without an address calls ``ray.init()``: a local instance of its own, or, as
+    Ray does, the cluster named by RAY_ADDRESS (used here, so that the tests start Ray once)."""
     d = copy(data, tmp_path / "d")
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    env = {**os.environ, "RAY_ADDRESS": ray_address}
     p = subprocess.run(
         datasets_util.rvloss_cmd("cluster", d, "--ray", "--scenes", "scene_000", "--quiet"),
         capture_output=True,
@@ -195,8 +195,6 @@ def test_ray_local_instance(data, reference, tmp_path):
         check=False,
     )
     assert p.returncode == 0, p.stderr
-    import h5py
-
-    with h5py.File(d / "scene_000.h5", "r") as f, h5py.File(reference / "scene_000.h5", "r") as r:
-        for k in f:
-            assert f[k]["cluster"][()].tobytes() == r[k]["cluster"][()].tobytes()
+    clustered = datasets_util.clustered(base, data)
+    assert same_bytes(d / "scene_000.h5", clustered / "scene_000.h5")
+    assert not same_bytes(d / "scene_001.h5", clustered / "scene_001.h5")  # not in --scenes

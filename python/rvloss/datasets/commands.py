@@ -217,6 +217,10 @@ def refine_inputs(
 class Refine(Command):
     name = "refine"
 
+    def __init__(self, options: dict):
+        super().__init__(options)
+        self._workspace = None
+
     @property
     def outputs(self) -> tuple[str, str]:
         k = self.options["flow_key"]
@@ -258,7 +262,9 @@ class Refine(Command):
         if len(a["p0"]):
             if len(a["p1"]) == 0:
                 raise FrameError("the following frame has no non-ground points", keys[i + 1])
-            r, fr = rvloss.refine(
+            if self._workspace is None:  # kept across the frames of a scene: fewer allocations
+                self._workspace = rvloss.Workspace()
+            r, fr = self._workspace.refine(
                 a["p0"],
                 a["p1"],
                 a["f0"],
