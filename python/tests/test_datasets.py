@@ -350,16 +350,17 @@ def _load_metrics_parity():
     return mod
 
 
-def _official_frames(paths, flow_key: str) -> list[dict]:
+def _official_frames(paths, flow_key: str, base: str = FLOW) -> list[dict]:
     """The evaluated frames as the official evaluator gets them, built here from the raw files:
-    flow_is_valid & ~ground (& eval_mask), flows less T(p) - p, category - 1."""
+    frames with ground truth and the prediction ``base``; flow_is_valid & ~ground (& eval_mask),
+    flows less T(p) - p, category - 1."""
     frames = []
     for path in paths:
         with h5py.File(path, "r") as f:
             keys = sorted(f.keys(), key=int)
             for k0, k1 in itertools.pairwise(keys):
                 g = f[k0]
-                if "flow" not in g or flow_key not in g:
+                if "flow" not in g or flow_key not in g or base not in g:
                     continue
                 pc0 = g["lidar"][()][:, :3]
                 p = pc0.astype(np.float64)
@@ -479,10 +480,7 @@ def _run_and_interrupt(args, d: Path, sig: int):
     )
     try:
         pid, temp = stop_mid_scene(proc, d)
-        if sig == signal.SIGINT and pid == proc.pid:
-            os.kill(pid, signal.SIGINT)
-        else:
-            os.kill(pid, sig)
+        os.kill(pid, sig)
         os.kill(pid, signal.SIGCONT)
         _, err = proc.communicate(timeout=300)
     finally:
@@ -526,9 +524,11 @@ def test_killed_worker_mid_scene_then_resume(data, clustered, tmp_path):
     assert temp_files(d) == []  # the killed worker's copy was removed
 
 
-def test_ctrl_c_mid_scene_then_resume(data, clustered, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_mid_scene_then_resume(data, clustered, tmp_path, sig):
+    """Ctrl-C, or the SIGTERM of a job scheduler, in the middle of a scene."""
     d = copy(data, tmp_path / "d")
-    rc, err, _, _ = _run_and_interrupt(("cluster", d, "--quiet"), d, signal.SIGINT)
+    rc, err, _, _ = _run_and_interrupt(("cluster", d, "--quiet"), d, sig)
     assert rc == 130, err
     assert "INTERRUPTED" in err
     assert temp_files(d) == []  # Ctrl-C removes the copy
@@ -654,8 +654,25 @@ def test_scenes_option_and_quiet(data, tmp_path):
 def test_eval_without_predictions_reports_frames(data, tmp_path):
     d = copy(data, tmp_path / "d")
     p = run_cli("eval", d, "--flow-key", "no_such_flow", "--quiet", check_rc=1)
-    assert "dataset 'no_such_flow' is missing" in p.stderr
+    assert "0 frames evaluated, 18 frames without ground truth or 'no_such_flow'" in p.stderr
     assert "no frame was evaluated" in p.stderr
+
+
+def test_eval_predictions_on_some_frames_only(reference, tmp_path):
+    """A prediction stored on some frames only (an evaluation index): those are evaluated."""
+    d = copy(reference, tmp_path / "d")
+    for path in scene_files(d):
+        with h5py.File(path, "r+") as f:
+            del f[layout.frame_keys(f)[0]][FLOW]
+    out = tmp_path / "m.json"
+    p = run_cli("eval", d, "--flow-key", FLOW, "--json", out, "--quiet")
+    assert "12 frames evaluated, 6 frames without ground truth or" in p.stderr
+    rep = json.loads(out.read_text())
+    assert {k: r["frames"] for k, r in rep["results"].items()} == {
+        FLOW: 12,
+        **dict.fromkeys(OUTPUTS, 12),
+    }
+    _compare_with_official(rep, scene_files(d), tmp_path)
 
 
 def test_console_script_installed():

@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
 
@@ -349,7 +350,7 @@ def main(argv=None) -> int:
         if pl.keys:
             tasks.append(runner.Task(str(p), pl.keys))
     total = sum(len(t.keys) for t in tasks)
-    progress = Progress(total, f"rvloss {args.command}", quiet=args.quiet)
+    progress = Progress(total, f"rvloss {args.command}", quiet=args.quiet or total == 0)
     run = _Run(args.command, options, progress)
     for path, msg in plan_failures:
         run.fail(path, None, msg)
@@ -358,6 +359,10 @@ def main(argv=None) -> int:
     def on_outcome(o):
         run.on_outcome(task_keys, o)
 
+    def on_sigterm(signum, frame):
+        raise KeyboardInterrupt  # a scheduler's SIGTERM stops the run as Ctrl-C does
+
+    old_term = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         if not tasks:
             result = runner.RunResult()
@@ -383,6 +388,8 @@ def main(argv=None) -> int:
         progress.close()
         print(f"rvloss {args.command}: {e}", file=sys.stderr)
         return EXIT_FAILED
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     progress.close()
 
     failed_frames = sum(1 for _, fr, _ in run.failed if fr is not None)
@@ -397,7 +404,7 @@ def main(argv=None) -> int:
         why = {
             "cluster": "",
             "refine": f"without {options.get('flow_key')!r} or last of a scene",
-            "eval": "without ground truth or last of a scene",
+            "eval": f"without ground truth or {options.get('flow_key')!r}, or last of a scene",
         }[args.command]
         summary += f", {not_applicable} frames {why}"
     if run.failed:

@@ -339,8 +339,11 @@ class Evaluate(Command):
     def plan(self, f) -> Plan:
         p = Plan()
         keys = frame_keys(f)
+        name = self.options["flow_key"]
         for i, key in enumerate(keys):
-            if i + 1 == len(keys) or "flow" not in f[key]:
+            # Frames without the prediction are not evaluated (a prediction written only for
+            # the frames of an evaluation index, as OpenSceneFlow's save.py can).
+            if i + 1 == len(keys) or "flow" not in f[key] or name not in f[key]:
                 p.not_applicable += 1
             else:
                 p.keys.append(key)

@@ -49,7 +49,7 @@ def list_scenes(data_dir: str | os.PathLike, scenes=None) -> list[Path]:
     if scenes is None:
         return [found[k] for k in sorted(found)]
     out = []
-    for s in scenes:
+    for s in dict.fromkeys(scenes):  # each scene once, in the order given
         stem = s.removesuffix(".h5")
         if stem not in found:
             raise ValueError(f"scenes: no scene {stem!r} in {d}")

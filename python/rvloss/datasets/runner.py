@@ -236,10 +236,16 @@ def run_ray(
             "include_dashboard": False,
             "logging_level": logging.WARNING if quiet else logging.INFO,
         }
-        if address:
-            ray.init(address=address, **kw)
-        else:
-            ray.init(num_cpus=local_cpus, **kw)
+        try:
+            if address:
+                ray.init(address=address, **kw)
+            else:
+                ray.init(num_cpus=local_cpus, **kw)
+        except Exception as e:  # noqa: BLE001 - no cluster there, bad address, ...
+            where = f"the Ray cluster at {address}" if address else "Ray"
+            raise RuntimeError(
+                f"--ray: cannot start or reach {where}: {type(e).__name__}: {e}".splitlines()[0]
+            ) from e
         started = True
     res = RunResult()
     remote = ray.remote(num_cpus=cpus_per_task)(_ray_scene)
