@@ -3,7 +3,7 @@
 over scenes and frames calling the Python ``hdbscan`` package), on the same synthetic dataset
 in OpenSceneFlow's layout, with one worker and with two.
 
-Rows, all with one thread per worker (OMP/BLAS and the package's core_dist_n_jobs at 1, rvloss
+Rows with one thread per worker (OMP/BLAS and the package's core_dist_n_jobs at 1, rvloss
 ``--threads 1``), each the best of --repeat runs on a fresh copy of the dataset:
 
 - ``package loop``: OpenSceneFlow's step as their process.py does it: per scene, per frame,
@@ -14,7 +14,10 @@ Rows, all with one thread per worker (OMP/BLAS and the package's core_dist_n_job
 - ``rvloss cluster``: the real command (``--workers N``), with its validation, progress
   accounting and all-or-nothing update of each scene (a copy of the file per scene).
 
-Then the projected hours for Argoverse 2's ~110k training frames on a 2-core and a 64-core
+Then one worker each with its default threads, as a user runs them (the package's
+``core_dist_n_jobs=4`` joblib workers for the core distances; rvloss on all cores); when
+``../shared/data/av2-demo`` is present, the clustering alone on its two real sweeps; and the
+projected hours for Argoverse 2's ~110k training frames on a 2-core and a 64-core
 machine, from the one-worker rates, assuming the workers scale linearly with the cores (the
 measured two-worker speedup is printed beside it) and that I/O keeps up.
 
@@ -66,20 +69,20 @@ def write_data(d: Path, scenes: int, frames: int) -> None:
         synthetic.write_scene(d / f"scene_{i:03d}.h5", av2_like_spec(100 + i, frames))
 
 
-def _package_labels(pc, ground):
+def _package_labels(pc, ground, jobs=1):
     from hdbscan import HDBSCAN
 
     out = np.zeros(pc.shape[0], dtype=np.int16)
     out[ground == 0] = (
         HDBSCAN(
-            min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.1, core_dist_n_jobs=1
+            min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.1, core_dist_n_jobs=jobs
         ).fit_predict(pc[ground == 0])
         + 1
     )
     return out
 
 
-def _rvloss_labels(pc, ground):
+def _rvloss_labels(pc, ground, threads=1):
     import rvloss
 
     out = np.zeros(pc.shape[0], dtype=np.int16)
@@ -88,7 +91,7 @@ def _rvloss_labels(pc, ground):
             pc[ground == 0].astype(np.float64),
             min_cluster_size=20,
             cluster_selection_epsilon=0.7,
-            num_threads=1,
+            num_threads=threads,
         )
         + 1
     )
@@ -100,7 +103,11 @@ def loop_scene(args) -> int:
     import h5py
 
     path, which = args
-    fn = _package_labels if which == "package" else _rvloss_labels
+    fn = {
+        "package": _package_labels,
+        "rvloss": _rvloss_labels,
+        "package-default": lambda pc, g: _package_labels(pc, g, jobs=4),
+    }[which]
     n = 0
     with h5py.File(path, "r+") as f:
         for key in sorted(f.keys(), key=int):
@@ -121,15 +128,25 @@ def run_loop(d: Path, which: str, workers: int) -> int:
         return sum(pool.map(loop_scene, paths, chunksize=1))
 
 
-def run_cli(d: Path, workers: int) -> int:
+def run_cli(d: Path, workers: int, threads: int | None = 1) -> int:
     from rvloss.datasets.cli import main
 
     rc = main(
-        ["cluster", str(d), "--workers", str(workers), "--threads", "1", "--quiet", "--overwrite"]
+        ["cluster", str(d), "--workers", str(workers), "--quiet", "--overwrite"]
+        + ([] if threads is None else ["--threads", str(threads)])
     )
     if rc != 0:
         raise SystemExit(f"rvloss cluster failed with exit status {rc}")
     return -1
+
+
+def best_of(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def timed(src: Path, work: Path, fn, repeat: int, frames: int) -> float:
@@ -171,6 +188,14 @@ def main() -> None:
     )
     print(f"machine: {os.cpu_count()} cores (shared with other jobs: compare ratios of this run)")
 
+    # Warm-up outside the timings: imports, and the package's joblib pool (kept across calls).
+    rng = np.random.default_rng(0)
+    warm = rng.uniform(-20, 20, (5000, 3)).astype(np.float32)
+    no_ground = np.zeros(len(warm), bool)
+    _package_labels(warm, no_ground)
+    _package_labels(warm, no_ground, jobs=4)
+    _rvloss_labels(warm, no_ground)
+
     rows = {}
     for workers in (1, 2):
         rows[("package loop", workers)] = timed(
@@ -194,6 +219,28 @@ def main() -> None:
             f"{rows[('rvloss loop', w)] / base:.1f}x, rvloss cluster "
             f"{rows[('rvloss cluster', w)] / base:.1f}x (bar: >= 5x per worker)"
         )
+    defaults = {
+        "package loop": timed(
+            src, work, lambda d: run_loop(d, "package-default", 1), args.repeat, frames
+        ),
+        "rvloss cluster": timed(src, work, lambda d: run_cli(d, 1, None), args.repeat, frames),
+    }
+    print(
+        f"defaults, 1 worker: package loop (core_dist_n_jobs=4) {defaults['package loop']:.3f}"
+        f" frames/s, rvloss cluster (all cores) {defaults['rvloss cluster']:.3f} frames/s: "
+        f"{defaults['rvloss cluster'] / defaults['package loop']:.1f}x"
+    )
+    demo = Path(__file__).resolve().parents[2] / "shared" / "data" / "av2-demo"
+    if (demo / "pc0.npy").exists():
+        for i in (0, 1):
+            pc = np.load(demo / f"pc{i}.npy")
+            g = np.load(demo / f"ground{i}.npy") != 0
+            tp = best_of(lambda pc=pc, g=g: _package_labels(pc, g), args.repeat)
+            tr = best_of(lambda pc=pc, g=g: _rvloss_labels(pc, g), args.repeat)
+            print(
+                f"av2-demo sweep {i} ({int((~g).sum())} non-ground points), clustering only, "
+                f"1 thread: package {tp:.3f} s, rvloss {tr:.3f} s: {tp / tr:.1f}x"
+            )
     print(
         f"\nprojected hours for {AV2_TRAIN_FRAMES} frames (one worker per core, linear "
         "scaling assumed):"
