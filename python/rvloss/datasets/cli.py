@@ -211,11 +211,18 @@ class _Run:
             self.progress.update(1, failed=1)
             self.fail(path, key, error)
             return
-        self.ok.setdefault(path, set()).add(key)
         if payload is not None and self.accumulators is not None:
-            for k, pred in payload.preds.items():
-                self.accumulators[k].add(payload.points, pred, payload.gt, payload.classes)
+            try:  # inputs are checked in the worker; whatever add() still rejects fails the frame
+                added = {k: self.accumulators[k] for k in payload.preds}
+                for k, acc in added.items():
+                    acc.add(payload.points, payload.preds[k], payload.gt, payload.classes)
+            except (ValueError, TypeError) as e:
+                self.progress.update(1, failed=1)
+                self.fail(path, key, f"metrics: {e}")
+                return
+            for k in added:
                 self.frames_with[k] += 1
+        self.ok.setdefault(path, set()).add(key)
         self.progress.update(1)
 
     def on_outcome(self, task_keys: dict, outcome) -> None:
