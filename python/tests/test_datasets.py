@@ -5,7 +5,6 @@ Ctrl-C mid-scene, broken frames and files, resuming. Ray runs are in test_datase
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -341,13 +340,23 @@ def test_refine_on_av2_demo_matches_rvloss_refine(tmp_path):
 # --- eval -----------------------------------------------------------------------------------
 
 
-def _load_metrics_parity():
-    spec_ = importlib.util.spec_from_file_location(
-        "metrics_parity", REPO / "tests" / "parity" / "metrics_parity.py"
-    )
-    mod = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(mod)
-    return mod
+def _eval_python() -> str:
+    """The official evaluator's Python (scripts/setup.sh: build/venv-eval, numpy 2)."""
+    venv = Path(os.environ.get("RVLOSS_EVAL_VENV", REPO / "build" / "venv-eval"))
+    exe = venv / "bin" / "python"
+    if not exe.exists():
+        pytest.skip(f"{exe} not found: the official evaluator's venv (scripts/setup.sh)")
+    return str(exe)
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, prefix + k + "."))
+        else:
+            out[prefix + k] = math.nan if v is None else float(v)
+    return out
 
 
 def _official_frames(paths, flow_key: str, base: str = FLOW) -> list[dict]:
@@ -389,21 +398,30 @@ def _official_frames(paths, flow_key: str, base: str = FLOW) -> list[dict]:
 
 
 def _compare_with_official(rep: dict, paths, tmp_path) -> float:
-    mp = _load_metrics_parity()
-    official, why = mp.import_official()
-    assert official is not None, f"the official evaluator cannot be imported: {why}"
-    import contextlib
-    import io
-    import warnings
-
-    worst = 0.0
+    """Every value of each flow's report against the official evaluator's on the same frames
+    (python/tests/official_eval.py in the evaluator's venv): within 1e-4, NaN with NaN."""
+    files = []
     for key, ours in rep["results"].items():
         frames = _official_frames(paths, key)
         assert ours["frames"] == len(frames)
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            ref = mp.flatten(mp.official_metrics(official, frames, tmp_path / key))
-        mine = mp.flatten({k: v for k, v in ours.items() if k != "frames"})
+        arrays = {f"{k}{i}": v for i, f in enumerate(frames) for k, v in f.items()}
+        files.append(tmp_path / f"{key}.npz")
+        np.savez(files[-1], n=len(frames), **arrays)
+    p = subprocess.run(
+        [_eval_python(), str(REPO / "python" / "tests" / "official_eval.py"), str(tmp_path)]
+        + [str(f) for f in files],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    refs = json.loads(p.stdout)
+    worst = 0.0
+    for key, ours in rep["results"].items():
+        ref = refs[key]
+        mine = _flatten({k: v for k, v in ours.items() if k != "frames"})
+        assert set(ref) <= set(mine)
         for k, r in ref.items():
             v = mine[k]
             if math.isnan(r) or math.isnan(v):
@@ -672,7 +690,15 @@ def test_eval_predictions_on_some_frames_only(reference, tmp_path):
         FLOW: 12,
         **dict.fromkeys(OUTPUTS, 12),
     }
-    _compare_with_official(rep, scene_files(d), tmp_path)
+    # Exactly those frames, pooled (the official evaluator's parity is tested above).
+    for key in (FLOW, *OUTPUTS):
+        acc = rvloss.metrics.Accumulator()
+        for f in _official_frames(scene_files(d), key):
+            acc.add(f["pc"], f["pred"], f["gt"], f["classes"])
+        want = _flatten(acc.report())
+        got = _flatten({k: v for k, v in rep["results"][key].items() if k != "frames"})
+        for k, v in want.items():
+            assert (math.isnan(v) and math.isnan(got[k])) or abs(v - got[k]) <= 1e-6, (key, k)
 
 
 def test_console_script_installed():
