@@ -21,7 +21,7 @@ projected hours for Argoverse 2's ~110k training frames on a 2-core and a 64-cor
 machine, from the one-worker rates, assuming the workers scale linearly with the cores (the
 measured two-worker speedup is printed beside it) and that I/O keeps up.
 
-  python bench/dataset_bench.py [--scenes 4] [--frames 4] [--repeat 2] [--work DIR]
+  python bench/dataset_bench.py [--scenes 2] [--frames 6] [--repeat 2] [--work DIR]
 """
 
 from __future__ import annotations
@@ -166,8 +166,8 @@ def timed(src: Path, work: Path, fn, repeat: int, frames: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=4)
-    ap.add_argument("--frames", type=int, default=4, help="frames per scene")
+    ap.add_argument("--scenes", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=6, help="frames per scene")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--work", default=None)
     args = ap.parse_args()
