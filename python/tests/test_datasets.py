@@ -478,6 +478,23 @@ def test_workers_2_byte_identical_to_serial(data, reference, tmp_path):
     assert temp_files(d) == []
 
 
+def test_workers_from_a_thread(data, clustered, tmp_path):
+    """The CLI's main() called from a thread other than the main one (signals cannot be set
+    there): --workers still works."""
+    import threading
+
+    d = copy(data, tmp_path / "d")
+    result = {}
+    t = threading.Thread(
+        target=lambda: result.update(p=run_cli("cluster", d, "--workers", "2", "--quiet"))
+    )
+    t.start()
+    t.join(timeout=300)
+    assert "18 frames written" in result["p"].stderr
+    for a in scene_files(d):
+        assert same_bytes(a, clustered / a.name), a.name
+
+
 def test_resume_skips_done_frames_and_overwrite_recomputes(reference, tmp_path):
     d = copy(reference, tmp_path / "d")
     stamps = [os.stat(p).st_mtime_ns for p in scene_files(d)]

@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import tempfile
+import threading
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -369,7 +370,8 @@ def main(argv=None) -> int:
     def on_sigterm(signum, frame):
         raise KeyboardInterrupt  # a scheduler's SIGTERM stops the run as Ctrl-C does
 
-    old_term = signal.signal(signal.SIGTERM, on_sigterm)
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, on_sigterm) if in_main else None
     try:
         if not tasks:
             result = runner.RunResult()
@@ -396,7 +398,8 @@ def main(argv=None) -> int:
         print(f"rvloss {args.command}: {e}", file=sys.stderr)
         return EXIT_FAILED
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        if in_main:
+            signal.signal(signal.SIGTERM, old_term)
     progress.close()
 
     failed_frames = sum(1 for _, fr, _ in run.failed if fr is not None)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 import traceback
 from collections import deque
@@ -115,15 +116,17 @@ class _Worker:
     def __init__(self, ctx, command, options):
         self.conn, child = ctx.Pipe(duplex=True)
         # Started with SIGINT ignored (kept across exec): Ctrl-C reaches only this process,
-        # which stops the workers in order.
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # which stops the workers in order. (Signal handlers can be set in the main thread only.)
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             self.proc = ctx.Process(
                 target=_worker_main, args=(child, command, options), daemon=True
             )
             self.proc.start()
         finally:
-            signal.signal(signal.SIGINT, old)
+            if main:
+                signal.signal(signal.SIGINT, old)
         child.close()
         self.task: Task | None = None
 
