@@ -725,7 +725,10 @@ def test_console_script_installed():
     exe = Path(sys.executable).parent / "rvloss"
     assert exe.exists() or shutil.which("rvloss"), "the rvloss console script is not installed"
     p = subprocess.run(
-        [str(exe) if exe.exists() else "rvloss", "--help"], capture_output=True, text=True
+        [str(exe) if exe.exists() else "rvloss", "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert p.returncode == 0 and "cluster" in p.stdout and "refine" in p.stdout
 

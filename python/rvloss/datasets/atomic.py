@@ -17,6 +17,7 @@ free space for one more copy of it per worker.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import shutil
@@ -111,10 +112,8 @@ class SceneUpdate:
 
     def _remove(self) -> None:
         if self.file is not None:
-            try:
+            with contextlib.suppress(Exception):  # already failing: the copy goes anyway
                 self.file.close()
-            except Exception:
-                pass
             self.file = None
         if self.temp is not None:
             try:

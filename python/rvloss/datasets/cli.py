@@ -329,10 +329,14 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"rvloss {args.command}: {e}", file=sys.stderr)
         return EXIT_USAGE
-    if getattr(args, "json", None) and args.json != "-":
-        if not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
-            print(f"rvloss eval: --json: folder of {args.json} does not exist", file=sys.stderr)
-            return EXIT_USAGE
+    json_out = getattr(args, "json", None)
+    if (
+        json_out
+        and json_out != "-"
+        and not os.path.isdir(os.path.dirname(os.path.abspath(json_out)))
+    ):
+        print(f"rvloss eval: --json: folder of {json_out} does not exist", file=sys.stderr)
+        return EXIT_USAGE
     use_ray = args.ray is not None
     workers = args.workers
     if "threads" not in options:

@@ -51,7 +51,7 @@ def _version() -> str:
         from .. import __version__
 
         return str(__version__)
-    except Exception:
+    except (ImportError, AttributeError):
         return "unknown"
 
 

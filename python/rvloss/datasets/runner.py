@@ -244,7 +244,7 @@ def run_ray(
                 ray.init(address=address, **kw)
             else:
                 ray.init(num_cpus=local_cpus, **kw)
-        except Exception as e:  # noqa: BLE001 - no cluster there, bad address, ...
+        except Exception as e:  # no cluster there, bad address, ...
             where = f"the Ray cluster at {address}" if address else "Ray"
             raise RuntimeError(
                 f"--ray: cannot start or reach {where}: {type(e).__name__}: {e}".splitlines()[0]
