@@ -6,7 +6,9 @@ if(NOT nanobind_DIR)
 endif()
 find_package(nanobind CONFIG REQUIRED)
 
-nanobind_add_module(_core NB_STATIC
+# NOMINSIZE: the build type's optimisation (-O3 in Release) instead of nanobind's default -Os, which
+# made the header-only core about 50% slower (bench/python_overhead.py, docs/benchmarks.md).
+nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/module.cpp
   src/compute.cpp
   src/refine.cpp
