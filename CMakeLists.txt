@@ -5,12 +5,12 @@ project(rvloss VERSION 0.1.0 DESCRIPTION "Runoff vote loss for self-supervised L
 option(RVLOSS_BUILD_TESTS "Build rvloss's tests" ${PROJECT_IS_TOP_LEVEL})
 option(RVLOSS_BUILD_BENCH "Build rvloss's Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
 option(RVLOSS_BUILD_EXAMPLES "Build rvloss's examples" ${PROJECT_IS_TOP_LEVEL})
-option(RVLOSS_INSTALL "Generate rvloss's install rules" ON)
+option(RVLOSS_INSTALL "Generate rvloss's install rules" ${PROJECT_IS_TOP_LEVEL})
 option(RVLOSS_WERROR "Treat warnings as errors on rvloss's own targets" OFF)
 
 include(GNUInstallDirs)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(nanoflann 1.4 REQUIRED)
+include(cmake/rvlossNanoflann.cmake)  # nanoflann 1.4.3 to 1.12.x
 find_package(Threads REQUIRED)
 
 add_library(rvloss INTERFACE)

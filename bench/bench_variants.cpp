@@ -255,7 +255,7 @@ void BM_GuidedNN(benchmark::State& state) {
         double d = 0;
         nanoflann::KNNResultSet<double, std::uint32_t> result(1);
         result.init(&idx, &d);
-        nano.findNeighbors(result, q.data(), nanoflann::SearchParams());
+        nano.findNeighbors(result, q.data(), {});  // any nanoflann 1.4-1.12
         prev = idx;
       } else {
         prev = k == 0 ? tree.nearest(q) : tree.nearest(q, prev);

@@ -92,6 +92,25 @@ add_test(NAME consumer_add_subdirectory
                  ${consumer_dir}/subdirectory --build-generator ${CMAKE_GENERATOR}
                  --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
                  --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+# The same consumer (its TU includes rvloss/rvloss.hpp) against each nanoflann header in
+# ../shared/third_party (1.5.4, 1.12.1), through RVLOSS_NANOFLANN_INCLUDE_DIR.
+file(GLOB nanoflann_dirs LIST_DIRECTORIES true "${RVLOSS_SHARED_DIR}/third_party/nanoflann-*")
+foreach(dir IN LISTS nanoflann_dirs)
+  get_filename_component(name ${dir} NAME)
+  add_test(NAME consumer_${name}
+           COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${CMAKE_CURRENT_SOURCE_DIR}/consumer
+                   ${consumer_dir}/${name} --build-generator ${CMAKE_GENERATOR}
+                   --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+                                   -DRVLOSS_NANOFLANN_INCLUDE_DIR=${dir}/include
+                   --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+endforeach()
+if(NOT nanoflann_dirs)
+  set(msg "no nanoflann headers in ${RVLOSS_SHARED_DIR}/third_party: skipping consumer_nanoflann-*")
+  if("$ENV{CI}" STREQUAL "true")
+    message(FATAL_ERROR "rvloss: ${msg}")
+  endif()
+  message(STATUS "rvloss: ${msg}")
+endif()
 
 # The CUDA backend: on Thrust's OMP system (no GPU needed) and, with RVLOSS_CUDA, built by nvcc.
 add_subdirectory(cuda)

@@ -1,8 +1,8 @@
 #pragma once
 /// \file kdtree.hpp
-/// Exact 3D nearest-neighbour search over nanoflann (1.4 API). The tree keeps its own packed
-/// copy of the points, so any cloud view can be indexed. Ties between equidistant points go to
-/// the smallest index, so the answer does not depend on traversal order or on a search hint.
+/// Exact 3D nearest-neighbour search over nanoflann (1.4.3 to 1.12.1). The tree keeps its own
+/// packed copy of the points, so any cloud view can be indexed. Ties between equidistant points go
+/// to the smallest index, so the answer does not depend on traversal order or on a search hint.
 ///
 /// nanoflann builds the tree (and answers `knn` and `radius_visit`); `nearest` runs on a flat
 /// copy of it: children stored side by side with their bounding boxes, and per node an "outer
@@ -26,6 +26,33 @@
 #include "rvloss/points.hpp"
 
 namespace rvloss {
+namespace detail {
+
+/// The one place that knows nanoflann's versions (1.4.3 to 1.12.1): 1.5 renamed the tree's root
+/// and index array (`root_node`, `vAcc`) to `root_node_` and `vAcc_`. Call with a literal 0
+/// (the new name first). The searches pass `{}` for `SearchParams` (1.4, renamed
+/// `SearchParameters` in 1.5), and the radius result set has the `IndexType` and `sort()` that
+/// newer releases ask for.
+struct NanoflannCompat {
+  template <class Tree>
+  static auto root(const Tree& t, int) -> decltype(t.root_node_) {
+    return t.root_node_;
+  }
+  template <class Tree>
+  static auto root(const Tree& t, long) -> decltype(t.root_node) {
+    return t.root_node;
+  }
+  template <class Tree>
+  static auto indices(Tree& t, int) -> decltype((t.vAcc_)) {
+    return t.vAcc_;
+  }
+  template <class Tree>
+  static auto indices(Tree& t, long) -> decltype((t.vAcc)) {
+    return t.vAcc;
+  }
+};
+
+}  // namespace detail
 
 /// KD-tree over `#Q by 3` points of type `Scalar` (float or double).
 template <class Scalar>
@@ -181,7 +208,7 @@ class KdTree {
     if (n_ == 0 || k == 0) return 0;
     nanoflann::KNNResultSet<Scalar, Index, std::size_t> result(k);
     result.init(indices, squared_dists);
-    tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
+    tree_->findNeighbors(result, q.data(), {});
     for (std::size_t j = 0; j < result.size(); ++j) indices[j] = perm_[indices[j]];
     return result.size();
   }
@@ -192,7 +219,7 @@ class KdTree {
     if (n_ == 0) return;
     Radius<Visit> result{radius_sq, visit, perm_.data(),
                          std::nextafter(radius_sq, std::numeric_limits<Scalar>::max())};
-    tree_->findNeighbors(result, q.data(), nanoflann::SearchParams());
+    tree_->findNeighbors(result, q.data(), {});
   }
 
  private:
@@ -258,7 +285,7 @@ class KdTree {
       NodePtr node;
       std::uint32_t self, depth;
     };
-    std::vector<Item> todo{{tree_->root_node, 0u, 0u}};
+    std::vector<Item> todo{{detail::NanoflannCompat::root(*tree_, 0), 0u, 0u}};
     nodes_.resize(2);
     parent_.assign(2, 0u);
     std::size_t positions = 0;
@@ -286,7 +313,7 @@ class KdTree {
     xyz_.assign(3 * positions, std::numeric_limits<Scalar>::quiet_NaN());
     std::vector<Box>& boxes = boxes_;
     boxes.resize(nodes_.size());
-    std::vector<Index>& slots = tree_->vAcc;
+    std::vector<Index>& slots = detail::NanoflannCompat::indices(*tree_, 0);
     perm_.assign(positions, std::numeric_limits<Index>::max());
     inv_.resize(n_);
     leaf_at_.assign(positions, 0u);
@@ -466,6 +493,7 @@ class KdTree {
   template <class Visit>
   struct Radius {
     using DistanceType = Scalar;
+    using IndexType = Index;
     Scalar radius_sq;
     Visit& visit;
     std::size_t size() const { return 0; }
@@ -477,6 +505,7 @@ class KdTree {
     }
     Scalar worst;  ///< the next value above radius_sq
     Scalar worstDist() const { return worst; }
+    void sort() {}
   };
 
   std::size_t leaf_size_ = 16;
