@@ -1,7 +1,9 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <rvloss/kdtree.hpp>
+#include <rvloss/parallel.hpp>
 #include <vector>
 
 #include "scenes.hpp"
@@ -187,4 +189,56 @@ TEST_CASE("kdtree: single point and derived clouds") {
       2, [](Eigen::Index i) { return Eigen::Vector3f(static_cast<float>(i), 0, 0); });
   CHECK(sum.point(1) == Eigen::Vector3f(1, 0, 0));
   CHECK(sum.nearest(Eigen::Vector3f(0.9f, 0, 0)) == 1);
+}
+
+TEST_CASE("kdtree: degenerate clouds: one repeated point, a line, walls of equal coordinates") {
+  // 600 copies of one point: every query's nearest is index 0, knn and radius see them all.
+  const Eigen::MatrixX3d same = Eigen::RowVector3d(1.5, -2, 0.25).replicate(600, 1);
+  check_against_brute<double>(same, random_cloud<double>(50, 5, 0, 51));
+  const rvloss::KdTree<double> tree(same);
+  std::vector<std::uint32_t> order = tree.leaf_order();
+  std::sort(order.begin(), order.end());
+  for (std::uint32_t i = 0; i < order.size(); ++i) REQUIRE(order[i] == i);
+  std::uint32_t idx[4];
+  double dist[4];
+  REQUIRE(tree.knn(Eigen::Vector3d(0, 0, 0), 4, idx, dist) == 4);
+  for (const double d : dist) CHECK(d == doctest::Approx(1.5 * 1.5 + 4 + 0.25 * 0.25));
+  int visited = 0;
+  tree.radius_visit(Eigen::Vector3d(1.5, -2, 0.25), 0, [&](std::uint32_t) { ++visited; });
+  CHECK(visited == 600);
+  // Points on a line (two axes without extent), and on a few walls x = const (a split plane
+  // holds many points; float too).
+  Eigen::MatrixX3d line(1000, 3), walls(2000, 3);
+  scenes::Rng rng(53);
+  for (int i = 0; i < 1000; ++i) line.row(i) << 0.01 * (i % 500), 0, 0;
+  for (int i = 0; i < 2000; ++i)
+    walls.row(i) << i % 8, std::floor(rng.uniform(0, 40)) * 0.25, std::floor(rng.uniform(0, 8));
+  check_against_brute<double>(line, random_cloud<double>(200, 6, 0, 54));
+  check_against_brute<double>(walls, random_cloud<double>(300, 10, 4, 55));
+  check_against_brute<float>(walls.cast<float>(), random_cloud<float>(300, 10, 4, 56));
+}
+
+TEST_CASE("kdtree: knn and radius search from several threads at once on a new tree") {
+  const auto Q = random_cloud<double>(5000, 5, 0, 61);
+  const auto queries = random_cloud<double>(400, 5, 0, 62);
+  const rvloss::KdTree<double> tree(Q);
+  std::vector<std::size_t> counts(400), firsts(400);
+  rvloss::parallel_for(400, 4, 1, [&](std::size_t b, std::size_t e, int) {
+    for (std::size_t i = b; i < e; ++i) {
+      const Eigen::Vector3d q = queries.row(static_cast<Eigen::Index>(i)).transpose();
+      tree.radius_visit(q, 0.25, [&](std::uint32_t) { ++counts[i]; });
+      std::uint32_t idx[1];
+      double dist[1];
+      tree.knn(q, 1, idx, dist);
+      firsts[i] = idx[0];
+    }
+  });
+  for (std::size_t i = 0; i < 400; ++i) {
+    const Eigen::Vector3d q = queries.row(static_cast<Eigen::Index>(i)).transpose();
+    std::size_t expect = 0;
+    for (Eigen::Index j = 0; j < Q.rows(); ++j)
+      expect += (Q.row(j).transpose() - q).squaredNorm() <= 0.25;
+    REQUIRE(counts[i] == expect);
+    REQUIRE(firsts[i] == brute_nearest(Q, q));
+  }
 }
