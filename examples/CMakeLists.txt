@@ -20,6 +20,25 @@ if(COMMAND rvloss_warnings)
   rvloss_warnings(rvloss_train)
 endif()
 if(RVLOSS_BUILD_TESTS)
+  # A newcomer's first run: --help prints the options with their defaults and exits 0; the
+  # demo's table says what its numbers are; on av2-demo it points at the static-error analysis.
+  set(expect ${CMAKE_CURRENT_SOURCE_DIR}/../tests/tools/expect_output.cmake)
+  foreach(tool demo train)
+    add_test(NAME ${tool}_help
+             COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--help" -DRC=0
+                     "-DMATCH=usage: rvloss_${tool}@@--threads T .*default 0" -P ${expect})
+  endforeach()
+  add_test(NAME demo_synthetic
+           COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_demo>@@--threads@@2" -DRC=0
+                   "-DMATCH=against the ground truth.*metres, lower is better@@dynamic: the [0-9]+ points whose ground-truth motion is >= 0.05 m/frame@@F0:   the guidance, the predicted flow@@0.7 x ground truth [+] Gaussian noise of 0.08 m@@T0'': the rigid pseudo label@@F0'': the free-form pseudo label"
+                   "-DNO_MATCH=docs/results.md" -P ${expect})
+  if(RVLOSS_SHARED_DIR AND EXISTS ${RVLOSS_SHARED_DIR}/data/av2-demo/pc0.npy)
+    add_test(NAME demo_av2
+             COMMAND ${CMAKE_COMMAND}
+                     "-DCOMMAND=$<TARGET_FILE:rvloss_demo>@@--data@@${RVLOSS_SHARED_DIR}/data/av2-demo@@--threads@@2"
+                     -DRC=0 "-DMATCH=estimate0.npy of the pair@@docs/results.md, section \"Why the static error rises on av2-demo\""
+                     -P ${expect})
+  endif()
   # 20 Adam steps from zero flow on the default synthetic scene: the loss must fall by half
   # and the dynamic EPE by 60% (observed: 64% and 80%, see docs/training.md).
   add_test(NAME train_loss_decreases

@@ -12,7 +12,10 @@
 // Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --seed N (1)  --forward-only
 //          --png FILE: bird's-eye view of the guidance, refined rigid, refined free-form and
 //          ground-truth flows side by side (rvloss/bev.hpp); --png-resolution R (0.1 m/pixel)
+//          --help: the options with their defaults
 
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -30,6 +33,7 @@ using Cloud = Eigen::Matrix<float, Eigen::Dynamic, 3>;
 struct Pair {
   Cloud P0, P1, F0, gt0;
   std::string name;
+  std::string guidance;  ///< what F0 is
 };
 
 struct Args {
@@ -43,12 +47,38 @@ struct Args {
   rvloss::bev::Options bev;
 };
 
+/// The usage line and every option with its default (from a default Args).
+void print_usage(std::FILE* out) {
+  const Args d;
+  std::fprintf(
+      out,
+      "usage: rvloss_demo [--data DIR] [--cluster hdbscan|dbscan] [--eps E] [--min-points M]\n"
+      "                   [--k K] [--step S] [--threads T] [--seed N] [--forward-only]\n"
+      "                   [--png FILE] [--png-resolution R] [--help]\n"
+      "RVLoss on a LiDAR pair; prints the end-point error of the guidance flow and of the\n"
+      "refined rigid and free-form flows against ground truth.\n"
+      "  --data DIR            real pair laid out like ../shared/data/av2-demo (pc0 pc1 ground0\n"
+      "                        ground1 flow0 estimate0 .npy); default: a synthetic scene made\n"
+      "                        in code (seed --seed)\n"
+      "  --cluster C           hdbscan (OpenSceneFlow preset) or dbscan (default %s)\n"
+      "  --eps E               DBSCAN radius in metres (default %g)\n"
+      "  --min-points M        DBSCAN core points (default %d)\n"
+      "  --k K                 stage-1 candidates per cluster (default %d)\n"
+      "  --step S              voting step in metres (default %g)\n"
+      "  --threads T           worker threads, 0 = all cores (default %d)\n"
+      "  --seed N              seed of the synthetic scene (default %llu)\n"
+      "  --forward-only        the forward term only (default: bidirectional)\n"
+      "  --png FILE            bird's-eye view of guidance, refined rigid, refined free-form\n"
+      "                        and ground-truth flows side by side (default: none)\n"
+      "  --png-resolution R    metres per pixel of --png (default %g)\n"
+      "  --help, -h            this text\n",
+      d.cluster.c_str(), d.eps, d.min_points, d.opt.k, d.opt.voting_step, d.opt.num_threads,
+      static_cast<unsigned long long>(d.seed), d.bev.resolution);
+}
+
 [[noreturn]] void usage(const std::string& why) {
-  std::fprintf(stderr,
-               "rvloss_demo: %s\nusage: rvloss_demo [--data DIR] [--cluster hdbscan|dbscan] "
-               "[--eps E] [--min-points M] [--k K] [--step S] [--threads T] [--seed N] "
-               "[--forward-only] [--png FILE] [--png-resolution R]\n",
-               why.c_str());
+  std::fprintf(stderr, "rvloss_demo: %s\n", why.c_str());
+  print_usage(stderr);
   std::exit(2);
 }
 
@@ -57,6 +87,10 @@ Args parse(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string f = argv[i];
     const bool has_value = i + 1 < argc;
+    if (f == "--help" || f == "-h") {
+      print_usage(stdout);
+      std::exit(0);
+    }
     if (f == "--forward-only")
       a.opt.bidirectional = false;
     else if (!has_value)
@@ -100,8 +134,13 @@ Pair synthetic(std::uint64_t seed) {
   rvloss::SceneParams params;
   params.seed = seed;
   const rvloss::ScenePair s = rvloss::make_scene(params);
-  Pair p{s.P0.cast<float>(), s.P1.cast<float>(), Cloud(), s.flow0.cast<float>(),
-         "synthetic scene (seed " + std::to_string(seed) + ")"};
+  Pair p{s.P0.cast<float>(),
+         s.P1.cast<float>(),
+         Cloud(),
+         s.flow0.cast<float>(),
+         "synthetic scene (seed " + std::to_string(seed) + ")",
+         "a half-trained predictor made from the ground truth:\n"
+         "        0.7 x ground truth + Gaussian noise of 0.08 m per axis"};
   rvloss::SplitMix64 rng(seed + 1000);
   p.F0 = 0.7f * p.gt0;
   for (Eigen::Index i = 0; i < p.F0.rows(); ++i)
@@ -119,20 +158,26 @@ Pair real(const std::string& dir) {
   p.F0 = select(npy::load_matrix<float>(dir + "/estimate0.npy", 3), keep0);
   p.gt0 = select(npy::load_matrix<float>(dir + "/flow0.npy", 3), keep0);
   p.name = dir + " (ground removed, estimate0 as guidance)";
+  p.guidance =
+      "estimate0.npy of the pair (on av2-demo the flow that ICP-Flow predicted,\n"
+      "        a realistic network output)";
   return p;
 }
 
-/// Mean end-point error of `flow` on dynamic (|gt| >= 0.05 m per frame) and static points.
-void print_epe(const char* name, const Cloud& flow, const Cloud& gt) {
+/// Dynamic points: ground-truth motion of at least this many metres per frame.
+constexpr float kDynamic = 0.05f;
+
+/// Mean end-point error |flow - gt| (m) on dynamic and static points: {dynamic, static}.
+std::array<double, 2> epe(const Cloud& flow, const Cloud& gt) {
   double sum[2] = {0, 0};
   long count[2] = {0, 0};
   for (Eigen::Index i = 0; i < gt.rows(); ++i) {
-    const int dynamic = gt.row(i).norm() >= 0.05f;
+    const int dynamic = gt.row(i).norm() >= kDynamic;
     sum[dynamic] += static_cast<double>((flow.row(i) - gt.row(i)).norm());
     ++count[dynamic];
   }
   auto mean = [&](int d) { return count[d] ? sum[d] / static_cast<double>(count[d]) : 0.0; };
-  std::printf("  %-22s %10.4f %10.4f\n", name, mean(1), mean(0));
+  return {mean(1), mean(0)};
 }
 
 /// Cluster labels of `P` (-1 = unclustered) with the method chosen on the command line.
@@ -184,10 +229,33 @@ int main(int argc, char** argv) {
         "free-form %.1f, backward NN %.1f, loss %.1f\n",
         1e3 * t.trees, 1e3 * t.stage1, 1e3 * t.vote1, 1e3 * t.stage2, 1e3 * t.free,
         1e3 * t.backward_nn, 1e3 * t.loss);
-    std::printf("end-point error of P0's flow (m)  dynamic     static\n");
-    print_epe("guidance F0", p.F0, p.gt0);
-    print_epe("rigid T0''", r.rigid0, p.gt0);
-    print_epe("free-form F0''", r.free0, p.gt0);
+    Eigen::Index dynamic = 0;
+    for (Eigen::Index i = 0; i < p.gt0.rows(); ++i) dynamic += p.gt0.row(i).norm() >= kDynamic;
+    const std::array<double, 2> e_guide = epe(p.F0, p.gt0), e_rigid = epe(r.rigid0, p.gt0),
+                                e_free = epe(r.free0, p.gt0);
+    std::printf(
+        "end-point error of P0's flow against the ground truth: mean |flow - gt| in metres, "
+        "lower is better\n"
+        "  %-22s %10s %10s\n"
+        "  %-22s %10.4f %10.4f\n"
+        "  %-22s %10.4f %10.4f\n"
+        "  %-22s %10.4f %10.4f\n",
+        "flow", "dynamic", "static", "guidance F0", e_guide[0], e_guide[1], "rigid T0''",
+        e_rigid[0], e_rigid[1], "free-form F0''", e_free[0], e_free[1]);
+    std::printf(
+        "  dynamic: the %td points whose ground-truth motion is >= %.2f m/frame; static: the "
+        "other %td\n"
+        "  F0:   the guidance, the predicted flow that the vote refines; here\n"
+        "        %s\n"
+        "  T0'': the rigid pseudo label: one translation (x, y) per cluster (an unclustered\n"
+        "        point is a cluster of its own), the winner of the runoff vote\n"
+        "  F0'': the free-form pseudo label: each point moved by its T0'' and snapped to its\n"
+        "        nearest neighbour in P1\n",
+        dynamic, static_cast<double>(kDynamic), p.gt0.rows() - dynamic, p.guidance.c_str());
+    if (!args.data.empty() && std::max(e_rigid[1], e_free[1]) > e_guide[1])
+      std::printf(
+          "note: the static error of the refined flows is above the guidance's; why: see\n"
+          "      docs/results.md, section \"Why the static error rises on av2-demo\"\n");
     if (!args.png.empty()) {
       rvloss::bev::write_figure(args.png, p.P0, {p.F0, r.rigid0, r.free0, p.gt0},
                                 {args.data.empty() ? "guidance" : "predicted", "refined rigid",

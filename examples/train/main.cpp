@@ -44,13 +44,43 @@ struct Args {
   double check_epe = -1;
 };
 
+/// The usage line and every option with its default (from a default Args).
+void print_usage(std::FILE* out) {
+  const Args d;
+  std::fprintf(
+      out,
+      "usage: rvloss_train [--data DIR] [--model cluster|point] [--cluster hdbscan|dbscan]\n"
+      "                    [--eps E] [--min-points M] [--iterations N] [--lr LR] [--k K]\n"
+      "                    [--step S] [--threads T] [--seed N] [--azimuth-steps A] [--png FILE]\n"
+      "                    [--check-decrease F] [--check-epe F] [--help]\n"
+      "Optimises the flow of P0 from zero with RVLoss and Adam; prints the loss and the\n"
+      "end-point error (m, lower is better) on dynamic (>= 0.05 m/frame) and static points.\n"
+      "  --data DIR            real pair laid out like ../shared/data/av2-demo; default: a\n"
+      "                        synthetic scene made in code\n"
+      "  --model M             cluster (one translation per cluster) or point (default %s)\n"
+      "  --cluster C           hdbscan (OpenSceneFlow preset) or dbscan (default %s)\n"
+      "  --eps E               DBSCAN radius in metres (default %g)\n"
+      "  --min-points M        DBSCAN core points (default %d)\n"
+      "  --iterations N        Adam steps (default %d)\n"
+      "  --lr LR               Adam step in metres (default %g)\n"
+      "  --k K                 stage-1 candidates per cluster (default %d)\n"
+      "  --step S              voting step in metres (default %g)\n"
+      "  --threads T           worker threads, 0 = all cores (default %d)\n"
+      "  --seed N              seed of the synthetic scene (default %llu)\n"
+      "  --azimuth-steps A     azimuth resolution of the synthetic scene (default %d)\n"
+      "  --png FILE            flow, pseudo labels and ground truth at the end (default: none)\n"
+      "  --check-decrease F    exit 3 unless the last loss <= (1 - F) x the first (default: off)\n"
+      "  --check-epe F         exit 3 unless the last dynamic EPE <= (1 - F) x the first\n"
+      "                        (default: off)\n"
+      "  --help, -h            this text\n",
+      d.model.c_str(), d.cluster.c_str(), d.eps, d.min_points, d.iterations, d.lr, d.opt.k,
+      d.opt.voting_step, d.opt.num_threads, static_cast<unsigned long long>(d.seed),
+      d.azimuth_steps);
+}
+
 [[noreturn]] void usage(const std::string& why) {
-  std::fprintf(stderr,
-               "rvloss_train: %s\nusage: rvloss_train [--data DIR] [--model cluster|point] "
-               "[--cluster hdbscan|dbscan] [--eps E] [--min-points M] [--iterations N] [--lr LR] "
-               "[--k K] [--step S] [--threads T] [--seed N] [--azimuth-steps A] [--png FILE] "
-               "[--check-decrease F] [--check-epe F]\n",
-               why.c_str());
+  std::fprintf(stderr, "rvloss_train: %s\n", why.c_str());
+  print_usage(stderr);
   std::exit(2);
 }
 
@@ -58,6 +88,10 @@ Args parse(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
     const std::string f = argv[i];
+    if (f == "--help" || f == "-h") {
+      print_usage(stdout);
+      std::exit(0);
+    }
     if (i + 1 >= argc) usage("missing value or unknown option " + f);
     const char* v = argv[++i];
     if (f == "--data")
