@@ -1,22 +1,27 @@
 #pragma once
 /// \file kdtree.hpp
-/// Exact 3D nearest-neighbour search over nanoflann (1.4.3 to 1.12.1). The tree keeps its own
-/// packed copy of the points, so any cloud view can be indexed. Ties between equidistant points go
-/// to the smallest index, so the answer does not depend on traversal order or on a search hint.
+/// Exact 3D nearest-neighbour search. The tree keeps its own packed copy of the points, so any
+/// cloud view can be indexed. Ties between equidistant points go to the smallest index, so the
+/// answer does not depend on traversal order or on a search hint.
 ///
-/// nanoflann builds the tree (and answers `knn` and `radius_visit`); `nearest` runs on a flat
-/// copy of it: children stored side by side with their bounding boxes, and per node an "outer
-/// box" that every point outside the node lies on or beyond. A search scans the leaf that the
-/// query falls in (with a hint: the hint's leaf, the hint being the best point so far), then
-/// climbs, searching the siblings that the best ball reaches, until the ball fits inside the
-/// outer box of the current node. A hint only says where to look first.
+/// `nearest` runs on a flat tree built here with the splitting rule of nanoflann's KD-tree (a
+/// cell is cut in its middle, clamped to its points, across the side of largest point spread
+/// among its longest sides): children stored side by side with their bounding boxes, and per
+/// node an "outer box" that every point outside the node lies on or beyond. A search scans the
+/// leaf that the query falls in (with a hint: the hint's leaf, the hint being the best point so
+/// far), then climbs, searching the siblings that the best ball reaches, until the ball fits
+/// inside the outer box of the current node. A hint only says where to look first. `knn` and
+/// `radius_visit` go to nanoflann (its public API only, 1.4.3 to 1.12.1), on an index built on
+/// their first use.
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <mutex>
 #include <nanoflann.hpp>
 #include <utility>
 #include <vector>
@@ -26,34 +31,6 @@
 #include "rvloss/points.hpp"
 
 namespace rvloss {
-namespace detail {
-
-/// The one place that knows nanoflann's versions (1.4.3 to 1.12.1): 1.5 renamed the tree's root
-/// and index array (`root_node`, `vAcc`) to `root_node_` and `vAcc_`. Call with a literal 0
-/// (the new name first). The searches pass `{}` for `SearchParams` (1.4, renamed
-/// `SearchParameters` in 1.5), and the radius result set has the `IndexType` and `sort()` that
-/// newer releases ask for.
-struct NanoflannCompat {
-  template <class Tree>
-  static auto root(const Tree& t, int) -> decltype(t.root_node_) {
-    return t.root_node_;
-  }
-  template <class Tree>
-  static auto root(const Tree& t, long) -> decltype(t.root_node) {
-    return t.root_node;
-  }
-  template <class Tree>
-  static auto indices(Tree& t, int) -> decltype((t.vAcc_)) {
-    return t.vAcc_;
-  }
-  template <class Tree>
-  static auto indices(Tree& t, long) -> decltype((t.vAcc)) {
-    return t.vAcc;
-  }
-};
-
-}  // namespace detail
-
 /// KD-tree over `#Q by 3` points of type `Scalar` (float or double).
 template <class Scalar>
 class KdTree {
@@ -78,8 +55,8 @@ class KdTree {
 
   /// Indexes the cloud `Q` instead, reusing this tree's storage: rebuilt for clouds no larger
   /// than before, a tree allocates (almost) nothing. Same answers as a new tree over `Q`.
-  /// Without `keep_build_storage` the buffers only a build uses (a copy of the points in input
-  /// order, about a third of the tree's memory) are freed as soon as they are done with.
+  /// Without `keep_build_storage` the buffers only a build uses (mostly a copy of the points with
+  /// their indices) are freed as soon as they are done with.
   template <class Cloud>
   void rebuild(const Cloud& Q, bool keep_build_storage = true) {
     rebuild(
@@ -89,14 +66,17 @@ class KdTree {
   /// Empties the tree and frees its storage.
   void clear() {
     n_ = stride_ = depth_ = 0;
-    for (auto* v : {&xyz_, &input_}) std::vector<Scalar>().swap(*v);
+    std::vector<Scalar>().swap(xyz_);
+    std::vector<WorkPoint>().swap(work_);
+    std::vector<Cell>().swap(cells_);
     for (auto* v : {&perm_, &inv_, &leaf_at_, &parent_}) std::vector<Index>().swap(*v);
     std::vector<Node>().swap(nodes_);
     std::vector<PairBox>().swap(pairs_);
     std::vector<Box>().swap(outer_);
     std::vector<Box>().swap(boxes_);
-    adaptor_ = {nullptr, 0};
-    tree_.reset();
+    adaptor_ = {nullptr, 0, nullptr, 0};
+    index_.reset();
+    index_ready_.store(false, std::memory_order_relaxed);
   }
 
   /// Indexes `n` points produced by `point(i)` instead, reusing this tree's storage.
@@ -105,19 +85,14 @@ class KdTree {
     // Padding leaves to even lengths takes up to twice as many positions as points.
     detail::require(n >= 0 && static_cast<std::uint64_t>(n) < std::numeric_limits<Index>::max() / 2,
                     "cloud", "too many points for a 32-bit index: ", n);
+    detail::require(leaf_size_ >= 1, "leaf_size", "must be >= 1, got ", leaf_size_);
     n_ = static_cast<std::size_t>(n);
-    input_.resize(3 * n_);
+    work_.resize(n_);
     for (std::size_t i = 0; i < n_; ++i) {
       const Vec3 p = point(static_cast<Eigen::Index>(i)).template cast<Scalar>();
-      for (std::size_t a = 0; a < 3; ++a) input_[a * n_ + i] = p[static_cast<Eigen::Index>(a)];
+      work_[i] = {{p[0], p[1], p[2]}, static_cast<Index>(i)};
     }
-    adaptor_ = {input_.data(), n_};
-    if (!tree_)
-      tree_ = std::make_unique<Tree>(
-          3, adaptor_,
-          nanoflann::KDTreeSingleIndexAdaptorParams(
-              leaf_size_, nanoflann::KDTreeSingleIndexAdaptorFlags::SkipInitialBuildIndex));
-    tree_->buildIndex();
+    index_ready_.store(false, std::memory_order_relaxed);
     build(keep_build_storage);
   }
 
@@ -208,8 +183,8 @@ class KdTree {
     if (n_ == 0 || k == 0) return 0;
     nanoflann::KNNResultSet<Scalar, Index, std::size_t> result(k);
     result.init(indices, squared_dists);
-    tree_->findNeighbors(result, q.data(), {});
-    for (std::size_t j = 0; j < result.size(); ++j) indices[j] = perm_[indices[j]];
+    // {}: nanoflann 1.4's SearchParams, 1.5's SearchParameters.
+    index().findNeighbors(result, q.data(), {});
     return result.size();
   }
 
@@ -217,19 +192,21 @@ class KdTree {
   template <class Visit>
   void radius_visit(const Vec3& q, Scalar radius_sq, Visit&& visit) const {
     if (n_ == 0) return;
-    Radius<Visit> result{radius_sq, visit, perm_.data(),
+    Radius<Visit> result{radius_sq, visit,
                          std::nextafter(radius_sq, std::numeric_limits<Scalar>::max())};
-    tree_->findNeighbors(result, q.data(), {});
+    index().findNeighbors(result, q.data(), {});
   }
 
  private:
-  /// nanoflann's view of the coordinates (all x, then all y, then all z): the input order while
-  /// it builds, positions afterwards.
+  /// nanoflann's view of the points: point `i` (an original index) is at position `inv[i]` of
+  /// the flat tree's coordinates.
   struct Adaptor {
     const Scalar* xyz;
     std::size_t stride;
-    std::size_t kdtree_get_point_count() const { return stride; }
-    Scalar kdtree_get_pt(Index i, std::size_t d) const { return xyz[d * stride + i]; }
+    const Index* inv;
+    std::size_t n;
+    std::size_t kdtree_get_point_count() const { return n; }
+    Scalar kdtree_get_pt(Index i, std::size_t d) const { return xyz[d * stride + inv[i]]; }
     template <class BBox>
     bool kdtree_get_bbox(BBox&) const {
       return false;
@@ -237,7 +214,25 @@ class KdTree {
   };
   using Tree = nanoflann::KDTreeSingleIndexAdaptor<
       nanoflann::L2_Simple_Adaptor<Scalar, Adaptor, Scalar, Index>, Adaptor, 3, Index>;
-  using NodePtr = typename Tree::NodePtr;
+
+  /// nanoflann's index over the points, built by the first call that needs it.
+  const Tree& index() const {
+    if (!index_ready_.load(std::memory_order_acquire)) {
+      const std::lock_guard<std::mutex> lock(index_mutex_);
+      if (!index_ready_.load(std::memory_order_relaxed)) {
+        index_ = std::make_unique<Tree>(3, adaptor_,
+                                        nanoflann::KDTreeSingleIndexAdaptorParams(leaf_size_));
+        index_ready_.store(true, std::memory_order_release);
+      }
+    }
+    return *index_;
+  }
+
+  /// A point while the tree is built: its coordinates and index.
+  struct WorkPoint {
+    Scalar c[3];
+    Index i;
+  };
 
   struct Box {
     Scalar lo[3], hi[3];
@@ -262,9 +257,16 @@ class KdTree {
     Scalar dist;  ///< squared distance to the node's box
   };
   static constexpr std::size_t kStack = 64;
+  /// A node to build: the points in `work_[begin, end)`, and the cell that the splits above
+  /// leave them (the root's cell is their bounding box).
+  struct Cell {
+    std::uint32_t begin, end, self, depth;
+    Box box;
+  };
 
-  /// Copies nanoflann's tree into `nodes_` and stores the points in leaf order: each leaf gets
-  /// an even run of positions, sorted by index and padded with a NaN point that never matches.
+  /// Builds the flat tree over `work_`: splits as nanoflann's KD-tree does, then stores the
+  /// points in leaf order, each leaf an even run of positions, sorted by index and padded with a
+  /// NaN point that never matches.
   void build(bool keep) {
     const Scalar inf = std::numeric_limits<Scalar>::infinity();
     depth_ = 0;
@@ -278,42 +280,77 @@ class KdTree {
       pairs_.clear();
       outer_.clear();
       stride_ = 0;
-      adaptor_ = {xyz_.data(), 0};
+      adaptor_ = {xyz_.data(), 0, inv_.data(), 0};
       return;
     }
-    struct Item {
-      NodePtr node;
-      std::uint32_t self, depth;
-    };
-    std::vector<Item> todo{{detail::NanoflannCompat::root(*tree_, 0), 0u, 0u}};
+    Box root{{inf, inf, inf}, {-inf, -inf, -inf}};
+    for (const WorkPoint& p : work_)
+      for (std::size_t a = 0; a < 3; ++a) {
+        root.lo[a] = std::min(root.lo[a], p.c[a]);
+        root.hi[a] = std::max(root.hi[a], p.c[a]);
+      }
+    cells_.assign(1, {0u, static_cast<std::uint32_t>(n_), 0u, 0u, root});
     nodes_.resize(2);
     parent_.assign(2, 0u);
     std::size_t positions = 0;
-    while (!todo.empty()) {
-      const Item it = todo.back();
-      todo.pop_back();
+    while (!cells_.empty()) {
+      const Cell it = cells_.back();
+      cells_.pop_back();
       depth_ = std::max<std::size_t>(depth_, it.depth);
-      if (!it.node->child1 && !it.node->child2) {
-        const auto& lr = it.node->node_type.lr;
-        nodes_[it.self] = {Scalar(0), static_cast<std::uint32_t>(lr.left),
-                           static_cast<std::uint32_t>(3 + lr.right - lr.left)};
-        positions += (lr.right - lr.left + 1) / 2 * 2;
+      const std::uint32_t count = it.end - it.begin;
+      if (count <= leaf_size_) {
+        nodes_[it.self] = {Scalar(0), it.begin, 3 + count};
+        positions += (count + 1) / 2 * 2;
         continue;
       }
-      const auto& sub = it.node->node_type.sub;
+      // The split axis: of the axes whose cell side is within 1e-5 of the longest, the one
+      // with the largest spread of the points; the cut: the cell's middle, clamped to the points.
+      WorkPoint* first = work_.data() + it.begin;
+      WorkPoint* last = work_.data() + it.end;
+      Scalar longest = it.box.hi[0] - it.box.lo[0];
+      for (std::size_t a = 1; a < 3; ++a) longest = std::max(longest, it.box.hi[a] - it.box.lo[a]);
+      std::uint32_t axis = 0;
+      Scalar spread = -1, lo = 0, hi = 0;
+      for (std::uint32_t a = 0; a < 3; ++a) {
+        if (it.box.hi[a] - it.box.lo[a] < (1 - Scalar(0.00001)) * longest) continue;
+        Scalar mn = first->c[a], mx = mn;
+        for (const WorkPoint* p = first + 1; p < last; ++p) {
+          mn = std::min(mn, p->c[a]);
+          mx = std::max(mx, p->c[a]);
+        }
+        if (mx - mn > spread) {
+          axis = a;
+          spread = mx - mn;
+          lo = mn;
+          hi = mx;
+        }
+      }
+      Scalar cut = (it.box.lo[axis] + it.box.hi[axis]) / 2;
+      cut = cut < lo ? lo : cut > hi ? hi : cut;
+      // Points below the cut, then on it, then above; the children split there, or in the
+      // middle of the points on the cut when those straddle the median.
+      WorkPoint* below =
+          std::partition(first, last, [&](const WorkPoint& p) { return p.c[axis] < cut; });
+      WorkPoint* on =
+          std::partition(below, last, [&](const WorkPoint& p) { return !(cut < p.c[axis]); });
+      const auto lim1 = static_cast<std::uint32_t>(below - first);
+      const auto lim2 = static_cast<std::uint32_t>(on - first);
+      const std::uint32_t split = lim1 > count / 2 ? lim1 : lim2 < count / 2 ? lim2 : count / 2;
       const auto c = static_cast<std::uint32_t>(nodes_.size());
-      nodes_[it.self] = {(sub.divlow + sub.divhigh) / 2, c,
-                         static_cast<std::uint32_t>(sub.divfeat)};
+      nodes_[it.self] = {Scalar(0), c, axis};
       nodes_.resize(c + 2u);
       parent_.resize(c + 2u, it.self);
-      todo.push_back({it.node->child2, c + 1u, it.depth + 1u});
-      todo.push_back({it.node->child1, c, it.depth + 1u});
+      Cell left{it.begin, it.begin + split, c, it.depth + 1u, it.box};
+      Cell right{it.begin + split, it.end, c + 1u, it.depth + 1u, it.box};
+      left.box.hi[axis] = cut;
+      right.box.lo[axis] = cut;
+      cells_.push_back(right);
+      cells_.push_back(left);
     }
 
     xyz_.assign(3 * positions, std::numeric_limits<Scalar>::quiet_NaN());
     std::vector<Box>& boxes = boxes_;
     boxes.resize(nodes_.size());
-    std::vector<Index>& slots = detail::NanoflannCompat::indices(*tree_, 0);
     perm_.assign(positions, std::numeric_limits<Index>::max());
     inv_.resize(n_);
     leaf_at_.assign(positions, 0u);
@@ -322,18 +359,18 @@ class KdTree {
       Node& leaf = nodes_[i];
       if (i == 1 || leaf.b < 3) continue;
       const std::uint32_t count = leaf.b - 3;
-      std::sort(slots.begin() + leaf.a, slots.begin() + leaf.a + count);
+      WorkPoint* pts = work_.data() + leaf.a;
+      std::sort(pts, pts + count, [](const WorkPoint& u, const WorkPoint& v) { return u.i < v.i; });
       Box& box = boxes[i];
       box = {{inf, inf, inf}, {-inf, -inf, -inf}};
       for (std::uint32_t k = 0; k < count; ++k) {
-        const Index original = slots[leaf.a + k];
+        const Index original = pts[k].i;
         const std::uint32_t p = next + k;
         perm_[p] = original;
         inv_[original] = p;
         leaf_at_[p] = static_cast<std::uint32_t>(i);
-        slots[leaf.a + k] = p;
         for (std::size_t a = 0; a < 3; ++a) {
-          const Scalar v = input_[a * n_ + original];
+          const Scalar v = pts[k].c[a];
           xyz_[a * positions + p] = v;
           box.lo[a] = std::min(box.lo[a], v);
           box.hi[a] = std::max(box.hi[a], v);
@@ -344,12 +381,18 @@ class KdTree {
       next += leaf.b - 3;
     }
     stride_ = positions;
-    adaptor_ = {xyz_.data(), stride_};
-    if (!keep) std::vector<Scalar>().swap(input_);
+    adaptor_ = {xyz_.data(), stride_, inv_.data(), n_};
+    if (!keep) {
+      std::vector<WorkPoint>().swap(work_);
+      std::vector<Cell>().swap(cells_);
+    }
 
+    // Bottom-up: node boxes, and the cut between the children's boxes (nanoflann's divlow and
+    // divhigh).
     for (std::size_t i = nodes_.size(); i-- > 0;) {
-      const Node& nd = nodes_[i];
+      Node& nd = nodes_[i];
       if (i == 1 || nd.b >= 3) continue;
+      nd.cut = (boxes[nd.a].hi[nd.b] + boxes[nd.a + 1].lo[nd.b]) / 2;
       for (std::size_t a = 0; a < 3; ++a) {
         boxes[i].lo[a] = std::min(boxes[nd.a].lo[a], boxes[nd.a + 1].lo[a]);
         boxes[i].hi[a] = std::max(boxes[nd.a].hi[a], boxes[nd.a + 1].hi[a]);
@@ -490,6 +533,7 @@ class KdTree {
     }
   }
 
+  /// nanoflann result set of radius_visit (`IndexType` and `sort()`: asked for by newer releases).
   template <class Visit>
   struct Radius {
     using DistanceType = Scalar;
@@ -498,9 +542,8 @@ class KdTree {
     Visit& visit;
     std::size_t size() const { return 0; }
     bool full() const { return true; }
-    const Index* original;
     bool addPoint(Scalar d, Index i) {
-      if (d <= radius_sq) visit(original[i]);
+      if (d <= radius_sq) visit(i);
       return true;
     }
     Scalar worst;  ///< the next value above radius_sq
@@ -512,7 +555,8 @@ class KdTree {
   std::size_t n_ = 0;
   std::size_t stride_ = 0;              ///< number of positions (padding included)
   std::vector<Scalar> xyz_;             ///< x, then y, then z of the positions
-  std::vector<Scalar> input_;           ///< the same in input order, while nanoflann builds
+  std::vector<WorkPoint> work_;         ///< the points while the tree is built
+  std::vector<Cell> cells_;             ///< nodes still to build, while the tree is built
   std::vector<Box> boxes_;              ///< node boxes, while the flat tree is built
   std::vector<Index> perm_;             ///< position -> original index (padding: the maximum)
   std::vector<Index> inv_;              ///< original index -> position
@@ -522,8 +566,10 @@ class KdTree {
   std::vector<Box> outer_;             ///< per node: every point outside it is on or beyond a face
   std::vector<std::uint32_t> parent_;  ///< per node (the root's is itself)
   std::size_t depth_ = 0;              ///< depth of the deepest leaf (the root has depth 0)
-  Adaptor adaptor_{nullptr, 0};
-  std::unique_ptr<Tree> tree_;
+  Adaptor adaptor_{nullptr, 0, nullptr, 0};
+  mutable std::unique_ptr<Tree> index_;  ///< nanoflann's, for knn and radius_visit
+  mutable std::atomic<bool> index_ready_{false};
+  mutable std::mutex index_mutex_;
 };
 
 }  // namespace rvloss
