@@ -18,7 +18,7 @@ else()
   find_package(rvloss 0.1 REQUIRED)
 endif()
 
-add_executable(consumer main.cpp)
+add_executable(consumer main.cpp include_only.cpp)
 target_link_libraries(consumer PRIVATE rvloss::rvloss)
 enable_testing()
 add_test(NAME consumer COMMAND consumer)

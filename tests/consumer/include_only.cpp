@@ -1,0 +1,1 @@
+#include <rvloss/rvloss.hpp>  // the whole library compiles in a TU of its own
