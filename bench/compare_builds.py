@@ -11,6 +11,7 @@ shared machine for T = 1) and the tree-build stage, and each build's ratio to th
 usage: compare_builds.py --build old=build/base --build new=build/release [--sizes 40000]
                          [--av2 DIR] [--threads 1,2] [--rounds 5]
 """
+
 import argparse
 import json
 import os
@@ -19,26 +20,38 @@ import subprocess
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from compare_baseline import write_pairs  # noqa: E402
+from compare_baseline import write_pairs
 
 
 def run(bench, indir, threads):
     flt = f"BM_ComputeData/threads:{threads}/real_time$"
     env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
-    res = subprocess.run([bench, f"--benchmark_filter={flt}", "--benchmark_format=json"],
-                         check=True, capture_output=True, text=True, env=env)
+    res = subprocess.run(
+        [bench, f"--benchmark_filter={flt}", "--benchmark_format=json"],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     rows = json.loads(res.stdout)["benchmarks"]
     if not rows:
         sys.exit(f"{bench}: no benchmark matched {flt}")
     scale = {"ms": 1e-3, "us": 1e-6, "ns": 1e-9, "s": 1.0}[rows[0]["time_unit"]]
-    return (rows[0]["real_time"] * scale * 1e3, rows[0]["cpu_time"] * scale * 1e3,
-            rows[0].get("trees_ms", float("nan")))
+    return (
+        rows[0]["real_time"] * scale * 1e3,
+        rows[0]["cpu_time"] * scale * 1e3,
+        rows[0].get("trees_ms", float("nan")),
+    )
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--build", action="append", required=True,
-                    help="NAME=DIR, a build folder with bench/rvloss_bench (first: reference)")
+    ap.add_argument(
+        "--build",
+        action="append",
+        required=True,
+        help="NAME=DIR, a build folder with bench/rvloss_bench (first: reference)",
+    )
     ap.add_argument("--sizes", default="40000")
     ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
     ap.add_argument("--threads", default="1,2")
@@ -67,8 +80,10 @@ def main():
             ref = [statistics.median(x) for x in zip(*times[(pair, t, builds[0][0])])]
             for name, _ in builds:
                 m = [statistics.median(x) for x in zip(*times[(pair, t, name)])]
-                print(f"| {pair} | {t} | {name} | {m[0]:.1f} | {m[0] / ref[0]:.3f} | {m[1]:.1f} | "
-                      f"{m[1] / ref[1]:.3f} | {m[2]:.1f} |")
+                print(
+                    f"| {pair} | {t} | {name} | {m[0]:.1f} | {m[0] / ref[0]:.3f} | {m[1]:.1f} | "
+                    f"{m[1] / ref[1]:.3f} | {m[2]:.1f} |"
+                )
 
 
 if __name__ == "__main__":
