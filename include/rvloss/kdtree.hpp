@@ -31,6 +31,7 @@
 #include "rvloss/points.hpp"
 
 namespace rvloss {
+
 /// KD-tree over `#Q by 3` points of type `Scalar` (float or double).
 template <class Scalar>
 class KdTree {
