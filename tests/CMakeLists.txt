@@ -20,6 +20,8 @@ add_executable(rvloss_tests
   test_png.cpp
   test_points.cpp
   test_refine.cpp
+  test_se2.cpp
+  test_selection.cpp
   test_spatial_order.cpp
   test_synthetic_scene.cpp
   test_votes.cpp

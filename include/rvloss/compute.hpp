@@ -163,7 +163,8 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     s.tree0.leaf_order(s.order0);
   else
     s.order0 = spatial_order(P0);
-  runoff(P0, s.tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, s.order0, s.hints0, s.runoff);
+  runoff(P0, s.tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, s.order0, s.hints0, s.runoff,
+         opt);
   if (!keep) {
     s.runoff = RunoffStorage<Scalar>();
     s.tree1.clear();
@@ -171,7 +172,8 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
   double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad);
 
   if (opt.bidirectional) {
-    runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff);
+    runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff,
+           opt);
     t0 = std::chrono::steady_clock::now();
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1);
     // F1_j = -F0[nn_j]: the backward gradient flows to F0 with a minus sign.

@@ -46,7 +46,7 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
   tree1.rebuild(P1, keep);
   r.timings.trees += seconds_since(t0);
   runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
-         spatial_order(P0), {}, storage);
+         spatial_order(P0), {}, storage, opt);
   r.timings.total = seconds_since(start);
 }
 

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <limits>
 #include <stdexcept>
+#include <utility>
 #include <vector>
 
 namespace rvloss {
@@ -78,6 +79,10 @@ struct SceneParams {
   bool keep_ground = false;
   /// Standard deviation of Gaussian noise added to every range (m, 0 = exact).
   double range_noise = 0.0;
+  /// Fraction of the moving vehicles that also turn (yaw rate uniform in +-max_yaw_rate).
+  double turning_fraction = 1.0 / 3.0;
+  /// Largest |yaw rate| of a turning vehicle (rad/s).
+  double max_yaw_rate = 0.3;
 };
 
 /// Kind of a scene object.
@@ -328,6 +333,10 @@ inline void validate(const SceneParams& p) {
   if (!(p.range_noise >= 0.0)) throw std::invalid_argument("SceneParams: range_noise must be >= 0");
   if (p.num_cars < 0 || p.num_trucks < 0 || p.num_static < 0)
     throw std::invalid_argument("SceneParams: object counts must be >= 0");
+  if (!(p.turning_fraction >= 0.0 && p.turning_fraction <= 1.0))
+    throw std::invalid_argument("SceneParams: turning_fraction must be in [0, 1]");
+  if (!(p.max_yaw_rate >= 0.0 && std::isfinite(p.max_yaw_rate)))
+    throw std::invalid_argument("SceneParams: max_yaw_rate must be finite and >= 0");
 }
 
 /// Places the objects in a road frame rotated by a random angle: moving and parked vehicles in
@@ -397,7 +406,8 @@ inline std::vector<SceneObject> place_objects(const SceneParams& p) {
       if (!parked) {
         const double speed = rng.uniform(2.0, speed_max);
         o.velocity = Eigen::Vector2d(speed * std::cos(o.yaw), speed * std::sin(o.yaw));
-        if (rng.uniform() < 1.0 / 3.0) o.yaw_rate = rng.uniform(-0.3, 0.3);
+        if (rng.uniform() < p.turning_fraction)
+          o.yaw_rate = rng.uniform(-p.max_yaw_rate, p.max_yaw_rate);
       }
       if (try_add(o)) return;
     }
@@ -500,17 +510,13 @@ inline Eigen::Index count_object_hits(const SceneParams& p, const std::vector<Sc
 
 }  // namespace detail
 
-/// Renders two sweeps of a deterministic synthetic scene.
-/// Sweep 0 sees every object at its time-0 pose, sweep 1 at time `frame_dt`. The sensor centre is
-/// at (0, 0, sensor_height), the ground plane is z = 0; a ray keeps its nearest hit (ground or
-/// box) within max_range, else it yields no point. Ground points have z = 0 exactly when
-/// range_noise is 0. With `keep_ground == false` every point has z >= 0.05 when range_noise is 0
-/// (boxes stand 0.05-0.3 m above the ground). `flow0` of a box point is the box's rigid motion
-/// over frame_dt (SceneObject::displacement). Throws std::invalid_argument on invalid params.
-inline ScenePair make_scene(const SceneParams& params) {
+/// Renders two sweeps of the given `objects` (placed by the caller, e.g. boxes turning at known
+/// yaw rates) with the sensor and timing of `params` (its object counts are not used; its seed
+/// drives the range noise), as make_scene(params) renders the objects it places.
+inline ScenePair make_scene(const SceneParams& params, std::vector<SceneObject> objects) {
   detail::validate(params);
   ScenePair out;
-  out.objects = detail::place_objects(params);
+  out.objects = std::move(objects);
   const detail::SweepData s0 = detail::render_sweep(params, out.objects, 0.0, 0xA0A0A0A0ULL);
   const detail::SweepData s1 =
       detail::render_sweep(params, out.objects, params.frame_dt, 0xB1B1B1B1ULL);
@@ -529,6 +535,18 @@ inline ScenePair make_scene(const SceneParams& params) {
     out.dynamic0(i) = f.squaredNorm() > 0.0 ? 1 : 0;
   }
   return out;
+}
+
+/// Renders two sweeps of a deterministic synthetic scene.
+/// Sweep 0 sees every object at its time-0 pose, sweep 1 at time `frame_dt`. The sensor centre is
+/// at (0, 0, sensor_height), the ground plane is z = 0; a ray keeps its nearest hit (ground or
+/// box) within max_range, else it yields no point. Ground points have z = 0 exactly when
+/// range_noise is 0. With `keep_ground == false` every point has z >= 0.05 when range_noise is 0
+/// (boxes stand 0.05-0.3 m above the ground). `flow0` of a box point is the box's rigid motion
+/// over frame_dt (SceneObject::displacement). Throws std::invalid_argument on invalid params.
+inline ScenePair make_scene(const SceneParams& params) {
+  detail::validate(params);
+  return make_scene(params, detail::place_objects(params));
 }
 
 /// Convenience: choose azimuth_steps so that each sweep has about `n` non-ground points.
