@@ -438,3 +438,54 @@ TEST_CASE("cuda compute: device entry points check what raw pointers allow") {
   k0.k = 0;
   CHECK(argument_of([&] { rvloss::cuda::compute(in, out, k0, ws); }) == "k");
 }
+
+TEST_CASE("cuda: Selection::consistency equals the CPU backend") {
+  rvloss::Options opt;
+  opt.selection = rvloss::Selection::consistency;
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    const FloatScene s = small_scene(seed, 1 + static_cast<int>(seed % 4), 40, 25, 0.3);
+    opt.k = seed % 2 ? 10 : 1;
+    opt.bidirectional = seed % 3 != 0;
+    check_parity(rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt),
+                 rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
+    const auto rc = rvloss::refine(s.P0, s.P1, s.F0, s.c0, opt);
+    const auto rd = rvloss::cuda::refine(s.P0, s.P1, s.F0, s.c0, opt);
+    CHECK(rc.rigid == rd.rigid);
+    CHECK(rc.free == rd.free);
+  }
+  opt = rvloss::Options();
+  opt.selection = rvloss::Selection::consistency;
+  const FloatScene s = lidar_scene(8000, 4);
+  const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
+  check_parity(cpu, rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
+  // The rule changes the labels of this scene, so the parity above covers it.
+  CHECK_FALSE(results::same_labels(cpu, rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1)));
+  const std::string dir = av2_dir();
+  if (dir.empty()) return;
+  const Eigen::VectorXi g0 = rvloss::npy::load_labels(dir + "/ground0.npy");
+  FloatScene a;
+  a.P0 = keep_rows(Eigen::MatrixX3f(rvloss::npy::load_matrix<float>(dir + "/pc0.npy", 3)), g0);
+  a.P1 = keep_rows(Eigen::MatrixX3f(rvloss::npy::load_matrix<float>(dir + "/pc1.npy", 3)),
+                   rvloss::npy::load_labels(dir + "/ground1.npy"));
+  a.F0 =
+      keep_rows(Eigen::MatrixX3f(rvloss::npy::load_matrix<float>(dir + "/estimate0.npy", 3)), g0);
+  a.c0 = rvloss::dbscan(a.P0, 0.5, 5);
+  const auto rc = rvloss::refine(a.P0, a.P1, a.F0, a.c0, opt);
+  const auto rd = rvloss::cuda::refine(a.P0, a.P1, a.F0, a.c0, opt);
+  CHECK(rc.rigid == rd.rigid);
+  CHECK(rc.free == rd.free);
+}
+
+TEST_CASE("cuda: RigidModel::se2 is refused with invalid_argument naming rigid_model") {
+  const FloatScene s = small_scene(6, 2, 20, 5, 0.1);
+  rvloss::Options opt;
+  opt.rigid_model = rvloss::RigidModel::se2;
+  CHECK(argument_of([&] { rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt); }) ==
+        "rigid_model");
+  CHECK(argument_of([&] { rvloss::cuda::refine(s.P0, s.P1, s.F0, s.c0, opt); }) == "rigid_model");
+  rvloss::cuda::Workspace ws;
+  namespace d = rvloss::cuda::detail;
+  const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
+  CHECK(argument_of([&] { rvloss::cuda::compute(up.in, opt, ws); }) == "rigid_model");
+  CHECK(argument_of([&] { rvloss::cuda::refine(up.in, opt, ws); }) == "rigid_model");
+}

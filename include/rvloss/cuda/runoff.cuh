@@ -10,11 +10,17 @@
 #include <thrust/execution_policy.h>
 #include <thrust/fill.h>
 #include <thrust/for_each.h>
+#include <thrust/functional.h>
 #include <thrust/iterator/counting_iterator.h>
+#include <thrust/iterator/discard_iterator.h>
+#include <thrust/iterator/transform_iterator.h>
+#include <thrust/iterator/zip_iterator.h>
+#include <thrust/reduce.h>
 #include <thrust/scan.h>
 #include <thrust/sequence.h>
 #include <thrust/sort.h>
 #include <thrust/transform.h>
+#include <thrust/tuple.h>
 
 #include <cstdint>
 
@@ -151,12 +157,84 @@ struct RigidAndFree {
   }
 };
 
+/// Selection::consistency, vote by vote in candidate-major order (cluster c's block holds
+/// candidate j's votes idx * k_c + j; here u = j * n_c + idx): the candidate of vote u, and 1
+/// when that vote's bin lies within the 3 x 3 block around the candidate's own bin.
+struct CandidateOfVote {
+  const std::uint64_t* block;
+  std::uint32_t nc;
+  const std::uint32_t* cand_offset;
+  const std::uint32_t* offset;
+  RVLOSS_HD std::uint32_t operator()(std::uint64_t u) const {
+    const auto c = static_cast<std::uint32_t>(upper_bound(block, std::uint64_t{nc} + 1, u) - 1);
+    const std::uint64_t n_c = offset[c + 1] - offset[c];
+    return cand_offset[c] + static_cast<std::uint32_t>((u - block[c]) / n_c);
+  }
+};
+
+struct VoteInBlock {
+  const std::uint64_t* block;
+  std::uint32_t nc;
+  const std::uint32_t* cand_offset;
+  const std::uint32_t* cand_count;
+  const std::uint32_t* offset;
+  const Key* cand_key;
+  const Key* keys;  ///< stage-2 keys in the flat layout
+  RVLOSS_HD std::uint32_t operator()(std::uint64_t u) const {
+    const auto c = static_cast<std::uint32_t>(upper_bound(block, std::uint64_t{nc} + 1, u) - 1);
+    const std::uint64_t n_c = offset[c + 1] - offset[c], local = u - block[c];
+    const std::uint64_t j = local / n_c, idx = local % n_c;
+    const Key v = keys[block[c] + idx * cand_count[c] + j], t = cand_key[cand_offset[c] + j];
+    const std::int64_t dx = std::int64_t{key_x(v)} - key_x(t);
+    const std::int64_t dy = std::int64_t{key_y(v)} - key_y(t);
+    return dx >= -1 && dx <= 1 && dy >= -1 && dy <= 1 ? 1u : 0u;
+  }
+};
+
+/// Cluster of candidate g and (score, rank) of it.
+struct CandidateCluster {
+  const std::uint32_t* cand_offset;
+  std::uint32_t nc;
+  RVLOSS_HD std::uint32_t operator()(std::uint32_t g) const {
+    return static_cast<std::uint32_t>(upper_bound(cand_offset, std::uint64_t{nc} + 1, g) - 1);
+  }
+};
+
+struct ScoreAndRank {
+  const std::uint32_t* cand_offset;
+  const std::uint32_t* score;
+  std::uint32_t nc;
+  RVLOSS_HD thrust::tuple<std::uint32_t, std::uint32_t> operator()(std::uint32_t g) const {
+    const std::uint32_t c = CandidateCluster{cand_offset, nc}(g);
+    return thrust::make_tuple(score[g], g - cand_offset[c]);
+  }
+};
+
+/// The higher score, ties to the smaller rank (a total order, so the reduction is exact).
+struct MoreConsistent {
+  using T = thrust::tuple<std::uint32_t, std::uint32_t>;
+  RVLOSS_HD T operator()(const T& a, const T& b) const {
+    if (thrust::get<0>(a) != thrust::get<0>(b))
+      return thrust::get<0>(a) > thrust::get<0>(b) ? a : b;
+    return thrust::get<1>(a) < thrust::get<1>(b) ? a : b;
+  }
+};
+
+struct KeyOfRank {
+  const std::uint32_t* cand_offset;
+  const Key* cand_key;
+  const std::uint32_t* rank;
+  Key* out;
+  RVLOSS_HD void operator()(std::uint32_t c) const { out[c] = cand_key[cand_offset[c] + rank[c]]; }
+};
+
 /// Runoff vote of the `n` >= 1 points `p` (row-major n x 3) guided by `g` (n x 3) with
 /// `labels` (n), against the grid `q`, bin size `step` (m), `k` stage-1 candidates. Writes
-/// `rigid` and `free` (row-major n x 3).
+/// `rigid` and `free` (row-major n x 3). With `consistency` the rigid flow is the most
+/// consistent candidate (Selection::consistency) instead of the top stage-2 bin.
 inline void runoff(Workspace& ws, const float* p, const float* g, const std::int32_t* labels,
                    std::uint32_t n, const GridView& q, double step, std::uint32_t k, float* rigid,
-                   float* free) {
+                   float* free, bool consistency = false) {
   auto pol = policy(ws);
   const DeviceClusters dc = make_clusters(ws, labels, n);
   const std::uint32_t nc = dc.size;
@@ -190,8 +268,38 @@ inline void runoff(Workspace& ws, const float* p, const float* g, const std::int
         thrust::counting_iterator<std::uint64_t>(votes),
         CandidateVote{q, p, dc.order.get(), dc.offset.get(), block.get(), nc, cand.count.get(),
                       cand.offset.get(), cand.key.get(), step, cluster.get(), keys.get()});
-    const Histogram h = histogram(ws, cluster.get(), keys.get(), votes, nc);
-    top_bins(ws, h, nc, rigid_key.get());
+    if (consistency) {
+      const std::uint32_t n_cand = read(ws, cand.offset.get(), nc);
+      Buffer<std::uint32_t> cand_of(ws, n_cand), score(ws, n_cand), best_score(ws, nc),
+          best_rank(ws, nc);
+      const thrust::counting_iterator<std::uint64_t> u(0);
+      thrust::reduce_by_key(
+          pol,
+          thrust::make_transform_iterator(
+              u, CandidateOfVote{block.get(), nc, cand.offset.get(), dc.offset.get()}),
+          thrust::make_transform_iterator(
+              u + static_cast<std::ptrdiff_t>(votes),
+              CandidateOfVote{block.get(), nc, cand.offset.get(), dc.offset.get()}),
+          thrust::make_transform_iterator(
+              u, VoteInBlock{block.get(), nc, cand.offset.get(), cand.count.get(), dc.offset.get(),
+                             cand.key.get(), keys.get()}),
+          cand_of.get(), score.get());
+      const thrust::counting_iterator<std::uint32_t> gi(0);
+      thrust::reduce_by_key(
+          pol, thrust::make_transform_iterator(gi, CandidateCluster{cand.offset.get(), nc}),
+          thrust::make_transform_iterator(gi + n_cand, CandidateCluster{cand.offset.get(), nc}),
+          thrust::make_transform_iterator(gi, ScoreAndRank{cand.offset.get(), score.get(), nc}),
+          thrust::make_discard_iterator(),
+          thrust::make_zip_iterator(thrust::make_tuple(best_score.get(), best_rank.get())),
+          thrust::equal_to<std::uint32_t>(), MoreConsistent{});
+      thrust::for_each(
+          pol, thrust::counting_iterator<std::uint32_t>(0),
+          thrust::counting_iterator<std::uint32_t>(nc),
+          KeyOfRank{cand.offset.get(), cand.key.get(), best_rank.get(), rigid_key.get()});
+    } else {
+      const Histogram h = histogram(ws, cluster.get(), keys.get(), votes, nc);
+      top_bins(ws, h, nc, rigid_key.get());
+    }
   }
   thrust::for_each(
       pol, thrust::counting_iterator<std::uint64_t>(0), thrust::counting_iterator<std::uint64_t>(n),

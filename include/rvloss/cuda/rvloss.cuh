@@ -5,7 +5,8 @@
 /// Not included by rvloss.hpp. Compile it with nvcc (GPU), or with a host compiler and
 /// -DTHRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP -fopenmp (the same code on the CPU's cores,
 /// where device pointers are host pointers). Only the default policy (fixed voting step and k)
-/// is supported.
+/// is supported; both Options::selection rules are, RigidModel::se2 is refused
+/// (rvloss::invalid_argument "rigid_model").
 ///
 /// Device entry points take row-major N x 3 float arrays and int32 labels (contiguous PyTorch
 /// tensors of shape (N, 3) and (N,)), and write into caller-provided device buffers
@@ -142,6 +143,13 @@ inline void check_device_cloud(Workspace& ws, const float* p, std::int64_t n, co
                           "non-finite value in row ", *bad);
 }
 
+/// The backend computes the translation model only: RigidModel::se2 is refused, never ignored.
+inline void check_rigid_model(const Options& opt) {
+  rvloss::detail::require(opt.rigid_model == RigidModel::translation, "rigid_model",
+                          "RigidModel::se2 is not supported by the CUDA backend (use the CPU "
+                          "rvloss::compute() or refine())");
+}
+
 /// The key-range check of rvloss::make_plan for the fixed step, on device clouds.
 inline void check_key_range(Workspace& ws, const float* P0, std::int64_t L0, const float* P1,
                             std::int64_t L1, double step) {
@@ -170,6 +178,7 @@ inline void check_key_range(Workspace& ws, const float* P0, std::int64_t L0, con
 /// raw pointers allow: label arrays cannot be checked for length).
 inline void check_inputs(Workspace& ws, const DeviceInputs& in, const Options& opt, bool backward) {
   rvloss::detail::check_options(opt);
+  check_rigid_model(opt);
   check_device_cloud(ws, in.P0, in.L0, "P0");
   check_device_cloud(ws, in.F0, in.L0, "F0", false);
   rvloss::detail::require(in.c0 != nullptr, "c0", "is a null pointer");
@@ -219,6 +228,7 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
   const auto L1 = static_cast<std::uint32_t>(in.L1);
   const double step = opt.voting_step;
   const auto k = static_cast<std::uint32_t>(opt.k);
+  const bool consistency = opt.selection == Selection::consistency;
   const thrust::counting_iterator<std::uint64_t> first(0);
 
   Buffer<float> hold_r0, hold_f0, hold_fl1, hold_r1, hold_f1;
@@ -226,7 +236,7 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
   float* free0 = or_scratch(out.free0, ws, 3ull * L0, hold_f0);
   {
     const Grid g1(ws, in.P1, nullptr, L1);
-    runoff(ws, in.P0, in.F0, in.c0, L0, g1.view(), step, k, rigid0, free0);
+    runoff(ws, in.P0, in.F0, in.c0, L0, g1.view(), step, k, rigid0, free0, consistency);
   }
   Buffer<double> term0(ws, L0), grad0(ws, 3ull * L0), partial0(ws, sum_blocks(L0));
   thrust::for_each(pol, first, first + L0,
@@ -252,7 +262,7 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
     }
     {
       const Grid g0(ws, in.P0, nullptr, L0);
-      runoff(ws, in.P1, flow1, in.c1, L1, g0.view(), step, k, rigid1, free1);
+      runoff(ws, in.P1, flow1, in.c1, L1, g0.view(), step, k, rigid1, free1, consistency);
     }
     term1 = Buffer<double>(ws, L1);
     grad1 = Buffer<double>(ws, 3ull * L1);
@@ -329,7 +339,8 @@ inline void refine(const DeviceInputs& in, const DeviceRefineOutputs& out, const
   rvloss::detail::require(out.free != nullptr, "free", "is a null pointer");
   const Grid g1(ws, in.P1, nullptr, static_cast<std::uint64_t>(in.L1));
   runoff(ws, in.P0, in.F0, in.c0, static_cast<std::uint32_t>(in.L0), g1.view(), opt.voting_step,
-         static_cast<std::uint32_t>(opt.k), out.rigid, out.free);
+         static_cast<std::uint32_t>(opt.k), out.rigid, out.free,
+         opt.selection == Selection::consistency);
 }
 
 /// As above with a Workspace of its own on `stream`; returns when the outputs are written.
@@ -444,6 +455,7 @@ Result<float> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
                 "rvloss::cuda::compute: P0, P1 and F0 must be float clouds");
   const auto start = std::chrono::steady_clock::now();
   rvloss::detail::check_inputs(opt, P0, F0, c0, P1, c1);
+  detail::check_rigid_model(opt);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   const auto L1 = static_cast<std::size_t>(traits::size(P1));
   Workspace ws(stream);
@@ -478,6 +490,7 @@ RefineResult<float> refine(const CloudP0& P0, const CloudP1& P1, const CloudF0& 
                 "rvloss::cuda::refine: P0, P1 and F0 must be float clouds");
   const auto start = std::chrono::steady_clock::now();
   rvloss::detail::check_inputs(opt, P0, F0, c0, P1);
+  detail::check_rigid_model(opt);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   Workspace ws(stream);
   const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, Eigen::VectorXi());
