@@ -10,9 +10,11 @@
 //   rvloss-refine --dir DIR [--dir DIR ...] | --list FILE (one directory per line) --out DIR
 // Options: --cluster hdbscan|dbscan (used when no labels: HDBSCAN with OpenSceneFlow's settings,
 //   or DBSCAN --eps E (0.5 m) --min-points M (5)), --k K (10), --step S (0.01 m),
-//   --threads T (0 = all cores), --single-stage (rigid flow = the stage-1 winner of each
-//   cluster, no stage-2 vote), --keep-ground (ignore ground masks), --metrics official|
-//   opensceneflow, --json FILE, --png FILE (first frame: predicted / rigid / free / ground truth;
+//   --threads T (0 = all cores), --selection votes|consistency (votes), --rigid-model
+//   translation|se2 (translation) (docs/semantics.md "Beyond the paper"), --single-stage (rigid
+//   flow = the stage-1 winner of each cluster, no stage-2 vote), --keep-ground (ignore ground
+//   masks), --metrics official| opensceneflow, --json FILE, --png FILE (first frame: predicted /
+//   rigid / free / ground truth;
 //   --png-resolution M metres per pixel (0.1), --png-radius R dot radius (0)), --quiet (no
 //   progress bar).
 // Outputs: OUT/rigid.npy and OUT/free.npy (float32, #P0 by 3, ground rows 0) for one frame,
@@ -63,7 +65,8 @@ struct Args {
                "F0.npy [--labels C0.npy] [--ground0 G0.npy --ground1 G1.npy] [--gt FLOW.npy "
                "--classes CLASS.npy] | --dir DIR... | --list FILE [--flow-name NAME]) --out DIR "
                "[--cluster hdbscan|dbscan] [--eps E] [--min-points M] [--k K] [--step S] "
-               "[--threads T] [--single-stage] [--keep-ground] [--metrics official|opensceneflow] "
+               "[--threads T] [--selection votes|consistency] [--rigid-model translation|se2] "
+               "[--single-stage] [--keep-ground] [--metrics official|opensceneflow] "
                "[--json FILE] [--png FILE] [--png-resolution M] [--png-radius R] [--quiet]\n",
                why.c_str());
   std::exit(2);
@@ -80,6 +83,15 @@ int integer(const std::string& flag, const char* v) {
   const double x = number(flag, v);
   if (x != static_cast<double>(static_cast<int>(x))) usage(flag + " needs an integer");
   return static_cast<int>(x);
+}
+
+template <class Parse>
+auto choice(const std::string& flag, const char* v, Parse parse) {
+  try {
+    return parse(v);
+  } catch (const rvloss::invalid_argument& e) {
+    usage(flag + ": " + e.what());
+  }
 }
 
 FramePaths from_dir(const std::string& dir, const std::string& flow_name) {
@@ -167,6 +179,10 @@ Args parse(int argc, char** argv) {
       a.opt.voting_step = number(f, v);
     else if (f == "--threads")
       a.opt.num_threads = integer(f, v);
+    else if (f == "--selection")
+      a.opt.selection = choice(f, v, rvloss::selection_from_string);
+    else if (f == "--rigid-model")
+      a.opt.rigid_model = choice(f, v, rvloss::rigid_model_from_string);
     else
       usage("unknown option " + f);
   }
@@ -175,6 +191,9 @@ Args parse(int argc, char** argv) {
     usage("--metrics must be official or opensceneflow");
   if (a.out.empty()) usage("--out DIR is required");
   if (a.opt.num_threads < 0) usage("--threads must be >= 0");
+  if (a.single_stage && (a.opt.selection != rvloss::Selection::votes ||
+                         a.opt.rigid_model != rvloss::RigidModel::translation))
+    usage("--single-stage takes neither --selection consistency nor --rigid-model se2");
   const bool any_single = !single.source.empty() || !single.target.empty() || !single.flow.empty();
   if (any_single + !dirs.empty() + !list.empty() != 1)
     usage("give exactly one of --source/--target/--flow, --dir or --list");
@@ -457,6 +476,7 @@ int main(int argc, char** argv) {
         total.refine.vote1 += st.refine.vote1;
         total.refine.stage2 += st.refine.stage2;
         total.refine.free += st.refine.free;
+        total.refine.se2 += st.refine.se2;
         total.refine.total += st.refine.total;
         progress(fi + 1, n, args.quiet || !many);
       } catch (const npy::error&) {
@@ -469,11 +489,12 @@ int main(int argc, char** argv) {
 
     std::printf(
         "times (s, %zu frame%s, %d threads): load %.3f, cluster %.3f, refine %.3f (trees %.3f, "
-        "stage-1 NN %.3f, stage-1 votes %.3f, stage-2 %.3f, free-form %.3f), metrics %.3f, "
-        "write %.3f\n",
+        "stage-1 NN %.3f, stage-1 votes %.3f, stage-2 %.3f, free-form %.3f, se2 %.3f), metrics "
+        "%.3f, write %.3f\n",
         n, n == 1 ? "" : "s", rvloss::resolve_threads(args.opt.num_threads), total.load,
         total.cluster, total.refine.total, total.refine.trees, total.refine.stage1,
-        total.refine.vote1, total.refine.stage2, total.refine.free, total.metrics, total.write);
+        total.refine.vote1, total.refine.stage2, total.refine.free, total.refine.se2, total.metrics,
+        total.write);
     if (have_gt) {
       const std::pair<const char*, const metrics::Accumulator*> rows[] = {
           {"input", &acc_input}, {"rigid", &acc_rigid}, {"free", &acc_free}};

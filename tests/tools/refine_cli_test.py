@@ -146,6 +146,20 @@ def main():
     r = run(a.tool, ["--dir", str(good), "--out", str(work / "y"), "--k", "0"])
     check(r.returncode == 1 and not (work / "y").exists(), "--k 0 is rejected by refine")
 
+    # --selection and --rigid-model (docs/semantics.md "Beyond the paper").
+    for flags in (["--selection", "consistency"], ["--rigid-model", "se2"],
+                  ["--selection", "consistency", "--rigid-model", "se2"]):
+        out = work / ("out_" + "_".join(flags[1::2]))
+        r = run(a.tool, ["--dir", str(good), "--out", str(out), *flags])
+        ok = r.returncode == 0 and (out / "rigid.npy").exists()
+        if ok:
+            ok = np.allclose(np.load(out / "rigid.npy")[:300], [0.5, 0, 0], atol=0.011)
+        check(ok, f"{' '.join(flags)}: exits 0, car rigid flow (0.5, 0, 0)")
+    for flags in (["--selection", "vote"], ["--rigid-model", "rotation"],
+                  ["--single-stage", "--selection", "consistency"]):
+        r = run(a.tool, ["--dir", str(good), "--out", str(work / "z"), *flags])
+        check(r.returncode == 2 and not (work / "z").exists(), f"{' '.join(flags)}: usage error (2)")
+
     print(f"refine_cli_test: {len(failures)} failure(s)")
     return 1 if failures else 0
 
