@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""Two builds of rvloss on the same pairs, in the same run: whether `compute()` with default
+options gives the same outputs to the bit, and the ratio of their times.
+
+For each pair (the benchmark's synthetic scenes of --sizes points and, with --av2, the real pair
+with HDBSCAN clusters; written by bench/compare_baseline.write_pairs() with the --new build's
+tools) it runs `rvloss_dump compute` of both builds --repeat times, alternating which goes first,
+compares every output array of the two (loss, grad, rigid0, free0, flow1, rigid1, free1, nn)
+byte for byte and prints a markdown table of the best `compute()` times (the call alone, as
+rvloss_dump reports it) and their ratio new / base.
+
+usage: compare_builds.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR] [--repeat 5]
+                         [--threads 1,2]
+"""
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from compare_baseline import write_pairs  # noqa: E402
+
+OUTPUTS = ("loss", "grad", "rigid0", "free0", "flow1", "rigid1", "free1", "nn")
+
+
+def run(build, indir, outdir, threads):
+    os.makedirs(outdir, exist_ok=True)
+    res = subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "compute", indir, outdir,
+                          "--threads", str(threads)], check=True, capture_output=True, text=True)
+    return float(re.search(r"total_s=([0-9.]+)", res.stdout).group(1))
+
+
+def identical(a, b):
+    for name in OUTPUTS:
+        x, y = np.load(os.path.join(a, name + ".npy")), np.load(os.path.join(b, name + ".npy"))
+        if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
+            return False
+    return True
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--base", required=True, help="build folder of the reference (tests/)")
+    ap.add_argument("--new", required=True, help="build folder under test (tests/)")
+    ap.add_argument("--sizes", default="40000")
+    ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--threads", default="1,2")
+    args = ap.parse_args()
+    work = tempfile.mkdtemp(prefix="rvloss_builds_")
+    pairs = write_pairs(args.new, args.sizes, args.av2, root=work)
+    print("| pair | threads | base compute() (s) | new compute() (s) | new / base | outputs |")
+    print("|---|---|---|---|---|---|")
+    same_all = True
+    for name, indir in pairs:
+        for threads in (int(t) for t in args.threads.split(",")):
+            times = {"base": [], "new": []}
+            outs = {k: os.path.join(indir, f"out_{k}_{threads}") for k in times}
+            for r in range(args.repeat):
+                for which in (("base", "new") if r % 2 == 0 else ("new", "base")):
+                    build = args.base if which == "base" else args.new
+                    times[which].append(run(build, indir, outs[which], threads))
+            same = identical(outs["base"], outs["new"])
+            same_all &= same
+            b, n = min(times["base"]), min(times["new"])
+            print(f"| {name} | {threads} | {b:.4f} | {n:.4f} | {n / b:.3f} | "
+                  f"{'identical' if same else 'DIFFER'} |")
+    return 0 if same_all else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
