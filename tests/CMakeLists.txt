@@ -55,7 +55,7 @@ endif()
 
 # rvloss::metrics against the official AV2 evaluator (bucketed-scene-flow-eval); SKIP (77)
 # when the package cannot be imported.
-foreach(tool metrics_dump scene_dump)  # scene_dump: synthetic inputs of scripts/results.py
+foreach(tool metrics_dump scene_dump cluster_report)  # scene_dump, cluster_report: scripts/results.py
   add_executable(${tool} tools/${tool}.cpp)
   target_link_libraries(${tool} PRIVATE rvloss::rvloss)
   rvloss_warnings(${tool})

@@ -416,3 +416,32 @@ TEST_CASE("synthetic scene: invalid parameters throw") {
   p.range_noise = -1.0;
   CHECK_THROWS_AS(make_scene(p), std::invalid_argument);
 }
+
+TEST_CASE("make_scene(params, objects) renders given objects as make_scene(params) does") {
+  SceneParams p;
+  p.seed = 4;
+  const ScenePair a = make_scene(p);
+  const ScenePair b = make_scene(p, a.objects);
+  CHECK(a.P0 == b.P0);
+  CHECK(a.P1 == b.P1);
+  CHECK(a.flow0 == b.flow0);
+  CHECK(a.object0 == b.object0);
+  // Turning vehicles: every moving vehicle turns when turning_fraction = 1, within the rate.
+  p.turning_fraction = 1.0;
+  p.max_yaw_rate = 1.0;
+  const ScenePair t = make_scene(p);
+  int moving = 0;
+  for (const SceneObject& o : t.objects) {
+    if (o.velocity.norm() == 0.0) continue;
+    ++moving;
+    CHECK(o.yaw_rate != 0.0);
+    CHECK(std::abs(o.yaw_rate) <= 1.0);
+  }
+  CHECK(moving > 0);
+  SceneParams bad;
+  bad.turning_fraction = 1.5;
+  CHECK_THROWS_AS(make_scene(bad), std::invalid_argument);
+  bad = SceneParams();
+  bad.max_yaw_rate = -1;
+  CHECK_THROWS_AS(make_scene(bad), std::invalid_argument);
+}
