@@ -7,7 +7,9 @@ with HDBSCAN clusters; written by bench/compare_baseline.write_pairs() with the 
 tools) it runs `rvloss_dump compute` of both builds --repeat times, alternating which goes first,
 compares every output array of the two (loss, grad, rigid0, free0, flow1, rigid1, free1, nn)
 byte for byte and prints a markdown table of the best `compute()` times (the call alone, as
-rvloss_dump reports it) and their ratio new / base.
+rvloss_dump reports it), the best CPU times of the whole rvloss_dump process (user + system,
+which time slices of other jobs on a busy machine inflate less than wall time; input and
+output included) and their ratios new / base.
 
 usage: compare_builds.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR] [--repeat 5]
                          [--threads 1,2]
@@ -15,6 +17,7 @@ usage: compare_builds.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR
 import argparse
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,11 +30,19 @@ from compare_baseline import write_pairs  # noqa: E402
 OUTPUTS = ("loss", "grad", "rigid0", "free0", "flow1", "rigid1", "free1", "nn")
 
 
+def cpu_children():
+    u = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return u.ru_utime + u.ru_stime
+
+
 def run(build, indir, outdir, threads):
+    """(compute() wall seconds, CPU seconds of the process)."""
     os.makedirs(outdir, exist_ok=True)
+    before = cpu_children()
     res = subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "compute", indir, outdir,
                           "--threads", str(threads)], check=True, capture_output=True, text=True)
-    return float(re.search(r"total_s=([0-9.]+)", res.stdout).group(1))
+    cpu = cpu_children() - before
+    return float(re.search(r"total_s=([0-9.]+)", res.stdout).group(1)), cpu
 
 
 def identical(a, b):
@@ -53,8 +64,9 @@ def main():
     args = ap.parse_args()
     work = tempfile.mkdtemp(prefix="rvloss_builds_")
     pairs = write_pairs(args.new, args.sizes, args.av2, root=work)
-    print("| pair | threads | base compute() (s) | new compute() (s) | new / base | outputs |")
-    print("|---|---|---|---|---|---|")
+    print("| pair | threads | base compute() (s) | new compute() (s) | new / base | "
+          "base CPU (s) | new CPU (s) | new / base | outputs |")
+    print("|---|---|---|---|---|---|---|---|---|")
     same_all = True
     for name, indir in pairs:
         for threads in (int(t) for t in args.threads.split(",")):
@@ -66,9 +78,10 @@ def main():
                     times[which].append(run(build, indir, outs[which], threads))
             same = identical(outs["base"], outs["new"])
             same_all &= same
-            b, n = min(times["base"]), min(times["new"])
-            print(f"| {name} | {threads} | {b:.4f} | {n:.4f} | {n / b:.3f} | "
-                  f"{'identical' if same else 'DIFFER'} |")
+            b, n = (min(t for t, _ in times[k]) for k in ("base", "new"))
+            cb, cn = (min(c for _, c in times[k]) for k in ("base", "new"))
+            print(f"| {name} | {threads} | {b:.4f} | {n:.4f} | {n / b:.3f} | {cb:.3f} | "
+                  f"{cn:.3f} | {cn / cb:.3f} | {'identical' if same else 'DIFFER'} |")
     return 0 if same_all else 1
 
 
