@@ -7,6 +7,7 @@ tests/cluster_report of the same build.
 import json
 import math
 import re
+import resource
 import subprocess
 
 import numpy as np
@@ -76,7 +77,8 @@ def beyond_section(R, run, real, scenes, turning):
              "stay within its 3 x 3 block most often, instead of the bin with most votes) and "
              "`--rigid-model se2` (a yaw about the cluster's centroid, fitted from the "
              "translation's correspondences and kept only when more points support it; yaw step "
-             "0.005 rad, gate 0.5 m, at most 10 updates). Same data, clusters, k = 10 and "
+             "0.005 rad, gate 0.5 m, at most 10 updates; a kept yaw comes with the fit's own "
+             "translation of the centroid, so se2 also corrects translations). Same data, clusters, k = 10 and "
              "guidances as section 2; the tables report the refined **rigid** flow and, below "
              "each, the refined free-form flow's three-way mean. Synthetic *turning* scenes: "
              "`scene_dump DIR SEED 1.0` (every moving vehicle turns, yaw rate uniform in "
@@ -202,18 +204,22 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
              f"of the {len(turning)} synthetic turning scenes per call (one Workspace across "
              "frames; HDBSCAN labels given as `labels0.npy`, so no clustering), the tool's "
              f"`refine` time (the runoff vote alone), best of {rounds} rounds in rotating order, "
-             "on this shared 2-core machine (other jobs ran beside it: single runs vary by "
-             "10-30%); ratios against the translation of the same run. *se2 fits* is the share "
-             "of the se2 runs' refine time spent in the fits themselves (the tool's `se2` "
-             "stage, measured inside the same calls, so it does not depend on the machine's "
-             "load). Bars (issue 17): consistency at most 1.10, se2 at most 1.30.", "",
-             "| frames | threads | " + " | ".join(c for c, _ in COMBOS) + " | consistency / votes | "
-             "se2 / translation (votes) | se2 / translation (consistency) | se2 fits |",
+             "and the CPU time (user + system) of the whole tool process (loading, metrics and "
+             "writing included, a few percent), on this shared 2-core machine where other jobs "
+             "ran beside it: wall times then mostly measure waiting for a core, so the ratios "
+             "and the verdicts use the CPU times (the work done), against the translation of "
+             "the same run. *se2 fits* is the share of the se2 runs' refine time spent in the "
+             "fits themselves (the tool's `se2` stage, measured inside the same calls). Bars "
+             "(issue 17): consistency at most 1.10, se2 at most 1.30.", "",
+             "| frames | threads | " + " | ".join(f"{c}: wall / CPU (s)" for c, _ in COMBOS) +
+             " | consistency / votes (CPU) | se2 / translation, votes (CPU) | se2 / translation, "
+             "consistency (CPU) | se2 fits |",
              "|---|---|" + "---|" * (len(COMBOS) + 4)]
     verdicts = []
     for name, frames, flow in sets:
         for threads in (1, 2):
             best = {c: math.inf for c, _ in COMBOS}
+            cpu = {c: math.inf for c, _ in COMBOS}
             fit_share = []
             for r in range(rounds):
                 order = COMBOS[r % len(COMBOS):] + COMBOS[:r % len(COMBOS)]
@@ -223,16 +229,22 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
                            str(threads), *extra]
                     for f in frames:
                         cmd += ["--dir", str(f)]
+                    before = resource.getrusage(resource.RUSAGE_CHILDREN)
                     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+                    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    cpu[cname] = min(cpu[cname], after.ru_utime + after.ru_stime -
+                                     before.ru_utime - before.ru_stime)
                     sec = float(re.search(r"refine ([0-9.]+) \(", out).group(1))
                     fit = float(re.search(r"se2 ([0-9.]+)\)", out).group(1))
                     if "se2" in cname:
                         fit_share.append(fit / sec)
                     best[cname] = min(best[cname], sec)
             v = [best[c] for c, _ in COMBOS]
-            rc, rs, rcs = v[1] / v[0], v[2] / v[0], v[3] / v[1]
+            u = [cpu[c] for c, _ in COMBOS]
+            rc, rs, rcs = u[1] / u[0], u[2] / u[0], u[3] / u[1]
             share = float(np.median(fit_share))
-            lines.append(f"| {name} | {threads} | " + " | ".join(f"{x:.3f} s" for x in v) +
+            lines.append(f"| {name} | {threads} | " +
+                         " | ".join(f"{x:.3f} / {y:.3f}" for x, y in zip(v, u)) +
                          f" | {rc:.3f} | {rs:.3f} | {rcs:.3f} | {100 * share:.1f}% |")
             verdicts.append(
                 f"- {name}, {threads} thread{'s' if threads > 1 else ''}: consistency "
