@@ -14,6 +14,7 @@ output included) and their ratios new / base.
 usage: compare_builds.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR] [--repeat 5]
                          [--threads 1,2]
 """
+
 import argparse
 import os
 import re
@@ -25,7 +26,7 @@ import tempfile
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from compare_baseline import write_pairs  # noqa: E402
+from compare_baseline import write_pairs
 
 OUTPUTS = ("loss", "grad", "rigid0", "free0", "flow1", "rigid1", "free1", "nn")
 
@@ -39,15 +40,29 @@ def run(build, indir, outdir, threads):
     """(compute() wall seconds, CPU seconds of the process)."""
     os.makedirs(outdir, exist_ok=True)
     before = cpu_children()
-    res = subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "compute", indir, outdir,
-                          "--threads", str(threads)], check=True, capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            os.path.join(build, "tests", "rvloss_dump"),
+            "compute",
+            indir,
+            outdir,
+            "--threads",
+            str(threads),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     cpu = cpu_children() - before
     return float(re.search(r"total_s=([0-9.]+)", res.stdout).group(1)), cpu
 
 
 def identical(a, b):
     for name in OUTPUTS:
-        x, y = np.load(os.path.join(a, name + ".npy")), np.load(os.path.join(b, name + ".npy"))
+        x, y = (
+            np.load(os.path.join(a, name + ".npy")),
+            np.load(os.path.join(b, name + ".npy")),
+        )
         if x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes():
             return False
     return True
@@ -55,17 +70,23 @@ def identical(a, b):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--base", required=True, help="build folder of the reference (tests/)")
+    ap.add_argument(
+        "--base", required=True, help="build folder of the reference (tests/)"
+    )
     ap.add_argument("--new", required=True, help="build folder under test (tests/)")
     ap.add_argument("--sizes", default="40000")
-    ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
+    ap.add_argument(
+        "--av2", default=None, help="folder laid out like shared/data/av2-demo"
+    )
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--threads", default="1,2")
     args = ap.parse_args()
     work = tempfile.mkdtemp(prefix="rvloss_builds_")
     pairs = write_pairs(args.new, args.sizes, args.av2, root=work)
-    print("| pair | threads | base compute() (s) | new compute() (s) | new / base | "
-          "base CPU (s) | new CPU (s) | new / base | outputs |")
+    print(
+        "| pair | threads | base compute() (s) | new compute() (s) | new / base | "
+        "base CPU (s) | new CPU (s) | new / base | outputs |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     same_all = True
     for name, indir in pairs:
@@ -73,15 +94,17 @@ def main():
             times = {"base": [], "new": []}
             outs = {k: os.path.join(indir, f"out_{k}_{threads}") for k in times}
             for r in range(args.repeat):
-                for which in (("base", "new") if r % 2 == 0 else ("new", "base")):
+                for which in ("base", "new") if r % 2 == 0 else ("new", "base"):
                     build = args.base if which == "base" else args.new
                     times[which].append(run(build, indir, outs[which], threads))
             same = identical(outs["base"], outs["new"])
             same_all &= same
             b, n = (min(t for t, _ in times[k]) for k in ("base", "new"))
             cb, cn = (min(c for _, c in times[k]) for k in ("base", "new"))
-            print(f"| {name} | {threads} | {b:.4f} | {n:.4f} | {n / b:.3f} | {cb:.3f} | "
-                  f"{cn:.3f} | {cn / cb:.3f} | {'identical' if same else 'DIFFER'} |")
+            print(
+                f"| {name} | {threads} | {b:.4f} | {n:.4f} | {n / b:.3f} | {cb:.3f} | "
+                f"{cn:.3f} | {cn / cb:.3f} | {'identical' if same else 'DIFFER'} |"
+            )
     return 0 if same_all else 1
 
 

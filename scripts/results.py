@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
 import results_beyond as beyond
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -307,7 +306,7 @@ def main():
               "from the CC BY-NC-SA data.", "",
               "![synthetic scene flows](results_synthetic.png)", ""]
     me = sys.modules[__name__]
-    section, found = beyond.beyond_section(me, run, real, scenes, turning)
+    section, found = beyond.beyond_section(me, run, build, real, scenes, turning)
     lines += section + beyond.timing_section(me, run, build, real, turning)
     lines += beyond.why_static_section(
         me, run, build, real, js_estimate0,
