@@ -20,6 +20,8 @@ add_executable(rvloss_tests
   test_png.cpp
   test_points.cpp
   test_refine.cpp
+  test_se2.cpp
+  test_selection.cpp
   test_spatial_order.cpp
   test_synthetic_scene.cpp
   test_votes.cpp
@@ -53,7 +55,7 @@ endif()
 
 # rvloss::metrics against the official AV2 evaluator (bucketed-scene-flow-eval); SKIP (77)
 # when the package cannot be imported.
-foreach(tool metrics_dump scene_dump)  # scene_dump: synthetic inputs of scripts/results.py
+foreach(tool metrics_dump scene_dump cluster_report)  # scene_dump, cluster_report: scripts/results.py
   add_executable(${tool} tools/${tool}.cpp)
   target_link_libraries(${tool} PRIVATE rvloss::rvloss)
   rvloss_warnings(${tool})
