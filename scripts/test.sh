@@ -8,7 +8,7 @@ bash "$root/scripts/setup.sh"
 if [ "${1:-}" = "--sanitize" ]; then
   build="$root/build/asan"
   flags=(-DCMAKE_BUILD_TYPE=Debug -DRVLOSS_BUILD_BENCH=OFF
-         "-DCMAKE_CXX_FLAGS=-O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer")
+         "-DCMAKE_CXX_FLAGS=-O1 -g -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer")
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1
 else
   build="$root/build/release"

@@ -20,6 +20,7 @@ add_executable(rvloss_tests
   test_png.cpp
   test_points.cpp
   test_refine.cpp
+  test_reliability.cpp
   test_spatial_order.cpp
   test_synthetic_scene.cpp
   test_votes.cpp

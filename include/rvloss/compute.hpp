@@ -59,7 +59,7 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
                 "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
   const auto start = std::chrono::steady_clock::now();
-  check_inputs(opt, P0, F0, c0, P1, c1);
+  const double magnitude = check_inputs(opt, P0, F0, c0, P1, c1);
 
   Result<Scalar>& r = s.result;
   r.loss = 0;
@@ -73,8 +73,8 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
   VotePlan plan0, plan1;
   parallel_for(opt.bidirectional ? 2 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t side = b; side < e; ++side) {
-      if (side == 0) plan0 = make_plan(P0, c0, opt, policy, bound);
-      if (side == 1) plan1 = make_plan(P1, c1, opt, policy, bound);
+      if (side == 0) plan0 = make_plan(P0, c0, opt, policy, bound, magnitude);
+      if (side == 1) plan1 = make_plan(P1, c1, opt, policy, bound, magnitude);
     }
   });
 

@@ -5,7 +5,9 @@
 
 #include <Eigen/Core>
 #include <chrono>
+#include <cmath>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <vector>
 
@@ -25,8 +27,9 @@ constexpr std::uint32_t kNoHint = 0xffffffffu;
 /// Clusters of a source cloud with their voting parameters.
 struct VotePlan {
   ClusterIndex clusters;
-  std::vector<VoteParams> params;         ///< per cluster
-  std::vector<std::uint32_t> cluster_of;  ///< per position in `clusters.order`
+  std::vector<VoteParams> params;               ///< per cluster
+  std::vector<std::uint32_t> cluster_of;        ///< per position in `clusters.order`
+  std::size_t max_votes = Options{}.max_votes;  ///< Options::max_votes of the call
 };
 
 /// Stage-1 output: cluster c's candidates are `bins[offsets[c] .. offsets[c + 1])`, best first.
@@ -73,15 +76,29 @@ Key motion_key(const Vec& q, const Vec& p, double step) {
                   quantize(double(q.y()) - double(p.y()), step));
 }
 
+/// Spacing of `Scalar` numbers at `m` (>= 0, at most coordinate_limit()): the gap from m to the
+/// next representable number, in metres.
+template <class Scalar>
+double spacing_at(double m) {
+  const auto s = static_cast<Scalar>(m);
+  return static_cast<double>(std::nextafter(s, std::numeric_limits<Scalar>::infinity())) -
+         static_cast<double>(s);
+}
+
 }  // namespace detail
 
 /// Groups `P` (#P by 3) by `labels` (#P) and asks `policy` for each cluster's step and k.
 /// `bound` (metres, from detail::motion_bound) is checked against every step so that all bin
-/// indices fit the key type.
+/// indices fit the key type, and `magnitude` (metres, from detail::check_inputs: a bound on
+/// every coordinate the searches meet) so that the scalar type's spacing there is at most
+/// step / 8.
 template <class Cloud, class Policy>
 VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labels,
-                   const Options& opt, const Policy& policy, double bound) {
+                   const Options& opt, const Policy& policy, double bound, double magnitude = 0) {
+  using Scalar = traits::scalar_t<Cloud>;
+  const double spacing = detail::spacing_at<Scalar>(magnitude);
   VotePlan plan;
+  plan.max_votes = opt.max_votes;
   plan.clusters = make_clusters(labels);
   const ClusterIndex& ci = plan.clusters;
   plan.params.reserve(ci.size());
@@ -101,6 +118,10 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
     detail::require(bound / vp.step + 0.5 <= max_bin_index, "voting_step",
                     "too small for the extent of the clouds: motions up to ", bound,
                     " m give bin indices beyond the 32-bit key range at step ", vp.step);
+    detail::require(8 * spacing <= vp.step, "voting_step", "too fine for ",
+                    detail::scalar_name<Scalar>(), " at the clouds' magnitude: coordinates up to ",
+                    magnitude, " m are ", spacing, " m apart there, more than step / 8 at step ",
+                    vp.step, " (recentre the clouds or use double)");
     plan.params.push_back(vp);
   }
   return plan;
@@ -201,12 +222,14 @@ std::pair<VotePlan, Candidates> grf(const CloudP& P, const CloudQ& Q, const Clou
   using Scalar = traits::scalar_t<CloudP>;
   detail::require(traits::size(P) > 0, "P", "is empty");
   detail::require(traits::size(Q) > 0, "Q", "is empty");
-  detail::check_cloud(P, "P");
-  detail::check_cloud(Q, "Q");
-  detail::check_cloud(G, "G", traits::size(P), "P");
+  const double p = detail::check_cloud(P, "P"), q = detail::check_cloud(Q, "Q");
+  const double g = detail::check_cloud(G, "G", traits::size(P), "P");
+  detail::check_magnitude<Scalar>(p, "P");
+  detail::check_magnitude<Scalar>(q, "Q");
+  detail::check_magnitude<Scalar>(g, "G");
   detail::require(labels.size() == traits::size(P), "labels", "has ", labels.size(),
                   " entries but P has ", traits::size(P), " rows");
-  VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, Q));
+  VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, Q), std::max(p, q) + g);
   const KdTree<Scalar> tree(Q);
   std::vector<std::uint32_t> nn;
   std::vector<Key> keys;

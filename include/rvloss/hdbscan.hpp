@@ -21,7 +21,8 @@
 /// component finds its lightest edge to another component, pruning subtrees by box distance,
 /// core distance, component membership and index; points remember their lightest edge while
 /// it stays valid. Edges are ordered by (weight, smaller index, larger index), which makes the
-/// tree unique, so results do not depend on `num_threads`. Memory is O(#P x min_samples).
+/// tree unique, so results do not depend on `num_threads`. Memory is O(#P x min_samples),
+/// with #P x (min_samples + 1) at most 2^27 (kMaxNeighbourEntries).
 /// Coordinates are used in double precision (the package converts to float64 as well).
 ///
 /// Ties: every edge inside a point's core distance weighs that core distance, so equal weights
@@ -123,6 +124,9 @@ namespace hdb {
 using u32 = std::uint32_t;
 constexpr u32 kNone = std::numeric_limits<u32>::max();
 
+/// Bound on #P x (min_samples + 1), the core-distance step's neighbour lists (and its time).
+constexpr std::uint64_t kMaxNeighbourEntries = std::uint64_t{1} << 27;
+
 /// Total order on edges: weight, then smaller and larger original point index.
 struct Key {
   double w = std::numeric_limits<double>::infinity();
@@ -208,7 +212,8 @@ class MrTree {
     xyz_.resize(3 * std::size_t{n});
     for (u32 p = 0; p < n; ++p) {
       const u32 o = orig_[p];
-      for (int a = 0; a < 3; ++a) xyz_[3 * std::size_t{p} + a] = xyz[3 * std::size_t{o} + a];
+      for (std::size_t a = 0; a < 3; ++a)
+        xyz_[3 * std::size_t{p} + a] = xyz[3 * std::size_t{o} + a];
     }
   }
 
@@ -441,16 +446,16 @@ class MrTree {
       for (u32 p = b; p < e; ++p) {
         const u32 o = orig_[p];
         nd.min_orig = std::min(nd.min_orig, o);
-        for (int a = 0; a < 3; ++a) {
+        for (std::size_t a = 0; a < 3; ++a) {
           nd.lo[a] = std::min(nd.lo[a], xyz[3 * std::size_t{o} + a]);
           nd.hi[a] = std::max(nd.hi[a], xyz[3 * std::size_t{o} + a]);
         }
       }
     }
     if (e - b <= leaf_size_) return;
-    int dim = 0;
+    std::size_t dim = 0;
     double extent = -1.0;
-    for (int a = 0; a < 3; ++a) {
+    for (std::size_t a = 0; a < 3; ++a) {
       const double ex = nodes_[id].hi[a] - nodes_[id].lo[a];
       if (ex > extent) {
         extent = ex;
@@ -683,8 +688,14 @@ inline int effective_min_samples(const HdbscanParams& params, Eigen::Index n) {
 template <class Cloud>
 std::vector<MstEdge> hdbscan_mst(const Cloud& points, const HdbscanParams& params) {
   check_params(params);
-  check_cloud(points, "points");
+  // Coordinates are used in double: beyond the double limit squared distances overflow.
+  check_magnitude<double>(check_cloud(points, "points"), "points");
   const int ms = effective_min_samples(params, traits::size(points));
+  const auto entries =
+      static_cast<std::uint64_t>(traits::size(points)) * (static_cast<std::uint64_t>(ms) + 1);
+  require(entries <= kMaxNeighbourEntries, "min_samples", "#P x (min_samples + 1) = ", entries,
+          " neighbour entries (effective min_samples ", ms, ") exceed the bound of ",
+          kMaxNeighbourEntries, " (4 bytes each); lower min_samples or min_cluster_size");
   const std::vector<double> xyz = packed_xyz(points);
   MrTree tree(xyz, params.alpha);
   const Seeds seeds = tree.core_distances(static_cast<std::size_t>(ms) + 1, params.num_threads);
@@ -957,9 +968,12 @@ inline void select_clusters(const Condensed& ct, u32 n, const HdbscanParams& par
 
 /// HDBSCAN of `points` (#P by 3, float or double, #P >= 2, finite) with all outputs.
 /// Throws rvloss::invalid_argument naming "points" for fewer than 2 points (the package also
-/// refuses 0 and 1) or non-finite coordinates (the package would silently label those noise),
-/// and naming the field for out-of-range parameters. `min_samples` larger than #P - 1 is
-/// clamped to #P - 1, as the package does.
+/// refuses 0 and 1), non-finite coordinates (the package would silently label those noise) or
+/// coordinates beyond 2^508 (8.4e152; squared distances would overflow double), naming
+/// "min_samples" when #P x (min_samples + 1) exceeds 2^27 (the neighbour lists' memory), and
+/// naming the field for out-of-range parameters. `min_samples` larger than #P - 1 is clamped
+/// to #P - 1, as the package does. Distances below about 1e-154 (whose squares underflow) count
+/// as 0, like duplicates.
 template <class Cloud>
 HdbscanResult hdbscan_full(const Cloud& points, const HdbscanParams& params = {}) {
   using detail::hdb::u32;
@@ -984,8 +998,8 @@ Eigen::VectorXi hdbscan(const Cloud& points, const HdbscanParams& params = {}) {
 inline Eigen::VectorXi to_opensceneflow_labels(const Eigen::VectorXi& labels) {
   Eigen::VectorXi out(labels.size());
   for (Eigen::Index i = 0; i < labels.size(); ++i) {
-    detail::require(labels[i] >= -1, "labels", "expected -1 or a cluster >= 0, got ", labels[i],
-                    " at ", i);
+    detail::require(labels[i] >= -1 && labels[i] < std::numeric_limits<int>::max(), "labels",
+                    "expected -1 or a cluster in [0, INT_MAX), got ", labels[i], " at ", i);
     out[i] = labels[i] + 1;
   }
   return out;

@@ -10,6 +10,10 @@
 /// query falls in (with a hint: the hint's leaf, the hint being the best point so far), then
 /// climbs, searching the siblings that the best ball reaches, until the ball fits inside the
 /// outer box of the current node. A hint only says where to look first.
+///
+/// Distances are squared, in `Scalar` arithmetic; answers are exact while they are finite,
+/// i.e. for points and queries within detail::coordinate_limit() (2^60 for float, 2^508 for
+/// double), which compute(), refine() and dbscan() check.
 
 #include <Eigen/Core>
 #include <algorithm>

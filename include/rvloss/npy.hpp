@@ -325,10 +325,16 @@ T read_raw(const unsigned char* p) {
   return v;
 }
 
-/// Converts `v` to `To`; integer targets accept only exactly representable values.
+/// Converts `v` to `To`; integer targets accept only exactly representable values, floating
+/// targets any value within their range (NaN and infinities included).
 template <class To, class From>
 To convert_value(From v, std::size_t index, const std::string& path) {
   if constexpr (std::is_floating_point<To>::value) {
+    if constexpr (std::is_floating_point<From>::value && sizeof(From) > sizeof(To)) {
+      if (std::isfinite(v) && std::abs(v) > static_cast<From>(std::numeric_limits<To>::max()))
+        fail(path, "value " + std::to_string(v) + " at element " + std::to_string(index) +
+                       " is out of the range of the requested floating-point type");
+    }
     return static_cast<To>(v);
   } else {
     bool ok;
@@ -537,7 +543,8 @@ inline void save(const std::string& path, const Array& a) {
 
 /// Loads a 2-D array as a row-major `(N, cols)` matrix, converting any supported dtype to
 /// `Scalar`. A 1-D array of length N loads as `(N, 1)`. `cols >= 0` requires exactly that many
-/// columns; `cols == -1` accepts any. Integer `Scalar`s accept only exactly representable values.
+/// columns; `cols == -1` accepts any. Integer `Scalar`s accept only exactly representable values;
+/// float64 values beyond the float range are an error for `float` (NaN and infinities pass).
 template <class Scalar>
 Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> load_matrix(
     const std::string& path, Eigen::Index cols = -1) {

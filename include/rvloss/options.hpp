@@ -14,6 +14,10 @@ struct Options {
   double rigid_weight = 1.0;  ///< w_r, weight of |T - F| (finite, >= 0)
   double free_weight = 1.0;   ///< w_f, weight of |FF - F| (finite, >= 0)
   int num_threads = 0;        ///< worker threads, 0 = all cores; results do not depend on it
+  /// Most stage-2 votes (sum over clusters of size x k_eff) one runoff vote may take: about 12
+  /// bytes and one NN search each. A call that needs more throws rvloss::invalid_argument("k")
+  /// before it allocates them (docs/semantics.md "Limits").
+  std::size_t max_votes = std::size_t{1} << 24;
 };
 
 /// Wall-clock seconds spent in each stage (both directions summed), and the number of NN searches.

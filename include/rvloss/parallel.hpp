@@ -13,11 +13,15 @@
 
 namespace rvloss {
 
-/// Number of worker threads for a request: 0 = all hardware threads.
+/// Most worker threads any call uses: larger requests run with this many (per-thread scratch
+/// space would otherwise grow with the request, e.g. INT_MAX threads).
+constexpr int kMaxThreads = 1024;
+
+/// Number of worker threads for a request: 0 = all hardware threads; at most kMaxThreads.
 inline int resolve_threads(int requested) {
-  if (requested > 0) return requested;
+  if (requested > 0) return std::min(requested, kMaxThreads);
   const unsigned hw = std::thread::hardware_concurrency();
-  return hw == 0 ? 1 : static_cast<int>(hw);
+  return hw == 0 ? 1 : static_cast<int>(std::min<unsigned>(hw, kMaxThreads));
 }
 
 /// Calls `fn(begin, end, thread_id)` on disjoint chunks of [0, n) of at most `grain` items,

@@ -38,10 +38,10 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
                 "rvloss::refine: P0, P1 and F0 must have the same scalar type (a Workspace's)");
   const auto start = std::chrono::steady_clock::now();
-  check_inputs(opt, P0, F0, c0, P1);
+  const double magnitude = check_inputs(opt, P0, F0, c0, P1);
 
   r.timings = {};
-  const VotePlan plan = make_plan(P0, c0, opt, policy, motion_bound(P0, P1));
+  const VotePlan plan = make_plan(P0, c0, opt, policy, motion_bound(P0, P1), magnitude);
   auto t0 = std::chrono::steady_clock::now();
   tree1.rebuild(P1, keep);
   r.timings.trees += seconds_since(t0);

@@ -9,7 +9,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <limits>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include "rvloss/grf.hpp"
@@ -35,35 +37,59 @@ inline void check_options(const Options& opt) {
 }
 
 /// Checks the source side of a runoff vote: `P` non-empty and finite, `F` and `labels` of
-/// matching length.
+/// matching length, both within coordinate_limit(). Returns the largest |coordinate| of `P`
+/// and of `F`.
 template <class CloudP, class CloudF>
-void check_source(const CloudP& P, const char* p_name, const CloudF& F, const char* f_name,
-                  const Eigen::Ref<const Eigen::VectorXi>& labels, const char* c_name) {
+std::pair<double, double> check_source(const CloudP& P, const char* p_name, const CloudF& F,
+                                       const char* f_name,
+                                       const Eigen::Ref<const Eigen::VectorXi>& labels,
+                                       const char* c_name) {
+  using Scalar = traits::scalar_t<CloudP>;
   require(traits::size(P) > 0, p_name, "is empty");
-  check_cloud(P, p_name);
-  check_cloud(F, f_name, traits::size(P), p_name);
+  const double p = check_cloud(P, p_name);
+  check_magnitude<Scalar>(p, p_name);
+  const double f = check_cloud(F, f_name, traits::size(P), p_name);
+  check_magnitude<Scalar>(f, f_name);
   require(labels.size() == traits::size(P), c_name, "has ", labels.size(), " entries but ", p_name,
           " has ", traits::size(P), " rows");
+  return {p, f};
 }
 
-/// Checks the inputs refine() takes: the options, `P0` with `F0` and `c0`, and `P1`.
+/// Checks the inputs refine() takes: the options, `P0` with `F0` and `c0`, and `P1`. Returns
+/// the clouds' magnitude: the largest |coordinate| of P0 and P1 plus that of F0, a bound on
+/// every coordinate of the searches' points and queries (make_plan checks each step against it).
 template <class CloudP0, class CloudF0, class CloudP1>
-void check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
-                  const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1) {
+double check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
+                    const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1) {
   check_options(opt);
-  check_source(P0, "P0", F0, "F0", c0, "c0");
+  const auto [p0, f0] = check_source(P0, "P0", F0, "F0", c0, "c0");
   require(traits::size(P1) > 0, "P1", "is empty");
-  check_cloud(P1, "P1");
+  const double p1 = check_cloud(P1, "P1");
+  check_magnitude<traits::scalar_t<CloudP1>>(p1, "P1");
+  return std::max(p0, p1) + f0;
 }
 
-/// Checks the inputs compute() takes: those of refine() and `c1` matching `P1`.
+/// Checks the inputs compute() takes: those of refine(), `c1` matching `P1`, and weights small
+/// enough that the loss cannot overflow. Returns the clouds' magnitude.
 template <class CloudP0, class CloudF0, class CloudP1>
-void check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
-                  const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1,
-                  const Eigen::Ref<const Eigen::VectorXi>& c1) {
-  check_inputs(opt, P0, F0, c0, P1);
+double check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
+                    const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1,
+                    const Eigen::Ref<const Eigen::VectorXi>& c1) {
+  using Scalar = traits::scalar_t<CloudP0>;
+  const double magnitude = check_inputs(opt, P0, F0, c0, P1);
   require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
           traits::size(P1), " rows");
+  // Each point's term is at most (w_r + w_f) * 7 * magnitude, its gradient (w_r + w_f); the
+  // loss is summed in double and returned in Scalar.
+  const double term = (opt.rigid_weight + opt.free_weight) * std::max(8 * magnitude, 2.0);
+  const auto rows = static_cast<double>(std::max(traits::size(P0), traits::size(P1)));
+  require(term <= static_cast<double>(std::numeric_limits<Scalar>::max()) &&
+              term * rows <= std::numeric_limits<double>::max(),
+          opt.rigid_weight >= opt.free_weight ? "rigid_weight" : "free_weight",
+          "too large: with coordinates and flows up to ", magnitude, " m the loss would overflow ",
+          scalar_name<Scalar>(),
+          " (rigid_weight + free_weight = ", opt.rigid_weight + opt.free_weight, ")");
+  return magnitude;
 }
 
 /// Positions of `plan` cluster by cluster, each cluster's in the order of `spatial` (the rows of
@@ -192,6 +218,9 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
   for (std::size_t c = 0; c < nc; ++c)
     block[c + 1] =
         block[c] + std::size_t{ci.cluster_size(c)} * (cand.offsets[c + 1] - cand.offsets[c]);
+  require(block[nc] <= plan.max_votes, "k", "the stage-2 vote needs ", block[nc],
+          " votes (cluster sizes times their candidates), more than max_votes = ", plan.max_votes,
+          " (about 12 bytes and one NN search each); lower k or raise Options::max_votes");
   // Every entry is written below, so the buffers are left uninitialised.
   Key* const keys2 = s.keys2.get(block[nc]);
   std::uint32_t* const answers = s.answers.get(block[nc]);

@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -27,8 +28,9 @@ inline std::uint64_t spread_bits(std::uint32_t v) {
 
 }  // namespace detail
 
-/// Row indices of `P` (#P by 3, finite) in Morton order of their cells on a 1024^3 grid over the
-/// bounding box (cubic cells, so no axis is favoured); points of one cell stay in index order.
+/// Row indices of `P` (#P by 3, any finite values) in Morton order of their cells on a 1024^3 grid
+/// over the bounding box (cubic cells, so no axis is favoured); points of one cell stay in index
+/// order.
 template <class Cloud>
 std::vector<std::uint32_t> spatial_order(const Cloud& P) {
   const Eigen::Index n = traits::size(P);
@@ -42,13 +44,18 @@ std::vector<std::uint32_t> spatial_order(const Cloud& P) {
     hi = hi.cwiseMax(p);
   }
   const double extent = n > 0 ? (hi - lo).maxCoeff() : 0.0;
-  const double scale = extent > 0 ? 1023.0 / extent : 0.0;
+  // Halved coordinates when the extent overflows (clouds spanning the double range).
+  const double f = std::isfinite(extent) ? 1.0 : 0.5;
+  const double scale = extent > 0 ? 1023.0 / (hi * f - lo * f).maxCoeff() : 0.0;
   std::vector<std::uint64_t> keyed(static_cast<std::size_t>(n));
   for (Eigen::Index i = 0; i < n; ++i) {
-    const Eigen::Vector3d c = (traits::point(P, i).template cast<double>() - lo) * scale;
+    const Eigen::Vector3d c = (traits::point(P, i).template cast<double>() * f - lo * f) * scale;
     std::uint64_t code = 0;
-    for (int a = 0; a < 3; ++a)
-      code |= detail::spread_bits(static_cast<std::uint32_t>(std::min(c[a], 1023.0))) << a;
+    for (int a = 0; a < 3; ++a) {
+      // Cells 0..1023; NaN (0 * inf, for a denormal extent) is cell 0.
+      const double cell = c[a] > 0 ? std::min(c[a], 1023.0) : 0.0;
+      code |= detail::spread_bits(static_cast<std::uint32_t>(cell)) << a;
+    }
     keyed[static_cast<std::size_t>(i)] = code << 32 | static_cast<std::uint64_t>(i);
   }
   std::sort(keyed.begin(), keyed.end());
