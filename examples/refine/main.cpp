@@ -16,13 +16,23 @@
 //   --png-resolution M metres per pixel (0.1), --png-radius R dot radius (0)), --quiet (no
 //   progress bar).
 // Outputs: OUT/rigid.npy and OUT/free.npy (float32, #P0 by 3, ground rows 0) for one frame,
-// OUT/NNNN/rigid.npy and OUT/NNNN/free.npy for frame NNNN of a list. Outputs go to temporary
-// names first and are renamed only when every frame succeeded: on any error nothing is written
-// and the exit status is 1 with a one-line reason on stderr (2 for bad usage).
+// OUT/NNNN/rigid.npy and OUT/NNNN/free.npy for frame NNNN of a list. Ground masks hold 0 (not
+// ground) or 1 (ground); other values are errors. Outputs go to new temporary files first and
+// are renamed into place only when every frame succeeded (files they replace are moved aside
+// and put back if a rename fails); the report on stdout is printed after that. On any error
+// nothing is written or left behind (folders created for the outputs are removed again) and
+// the exit status is 1 with a one-line reason on stderr; a bad command line exits 2 with one
+// line, --help prints the usage.
 
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <exception>
 #include <filesystem>
 #include <fstream>
@@ -36,173 +46,16 @@
 #include <utility>
 #include <vector>
 
+#include "args.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
 namespace npy = rvloss::npy;
 namespace metrics = rvloss::metrics;
 using Cloud = Eigen::Matrix<float, Eigen::Dynamic, 3>;
-
-struct FramePaths {
-  std::string source, target, flow, labels, ground0, ground1, gt, classes;
-};
-
-struct Args {
-  std::vector<FramePaths> frames;
-  std::string out, json, png, cluster = "hdbscan", metrics_preset = "official";
-  std::string flow_name = "estimate0";
-  double eps = 0.5, png_resolution = 0.1;
-  int min_points = 5, png_radius = 0;
-  bool single_stage = false, keep_ground = false, quiet = false;
-  rvloss::Options opt;
-};
-
-[[noreturn]] void usage(const std::string& why) {
-  std::fprintf(stderr,
-               "rvloss-refine: %s\nusage: rvloss-refine (--source P0.npy --target P1.npy --flow "
-               "F0.npy [--labels C0.npy] [--ground0 G0.npy --ground1 G1.npy] [--gt FLOW.npy "
-               "--classes CLASS.npy] | --dir DIR... | --list FILE [--flow-name NAME]) --out DIR "
-               "[--cluster hdbscan|dbscan] [--eps E] [--min-points M] [--k K] [--step S] "
-               "[--threads T] [--single-stage] [--keep-ground] [--metrics official|opensceneflow] "
-               "[--json FILE] [--png FILE] [--png-resolution M] [--png-radius R] [--quiet]\n",
-               why.c_str());
-  std::exit(2);
-}
-
-double number(const std::string& flag, const char* v) {
-  char* end = nullptr;
-  const double x = std::strtod(v, &end);
-  if (end == v || *end != '\0') usage(flag + " needs a number, got '" + v + "'");
-  return x;
-}
-
-int integer(const std::string& flag, const char* v) {
-  const double x = number(flag, v);
-  if (x != static_cast<double>(static_cast<int>(x))) usage(flag + " needs an integer");
-  return static_cast<int>(x);
-}
-
-FramePaths from_dir(const std::string& dir, const std::string& flow_name) {
-  auto opt = [&](const char* name) {
-    const std::string p = dir + "/" + name + ".npy";
-    return fs::exists(p) ? p : std::string();
-  };
-  FramePaths f;
-  f.source = dir + "/pc0.npy";
-  f.target = dir + "/pc1.npy";
-  f.flow = dir + "/" + flow_name + ".npy";
-  f.labels = opt("labels0");
-  f.ground0 = opt("ground0");
-  f.ground1 = opt("ground1");
-  f.gt = opt("flow0");
-  f.classes = opt("class0");
-  if (f.gt.empty() || f.classes.empty()) f.gt = f.classes = "";
-  return f;
-}
-
-Args parse(int argc, char** argv) {
-  Args a;
-  FramePaths single;
-  std::vector<std::string> dirs;
-  std::string list;
-  for (int i = 1; i < argc; ++i) {
-    const std::string f = argv[i];
-    if (f == "--single-stage") {
-      a.single_stage = true;
-      continue;
-    }
-    if (f == "--keep-ground") {
-      a.keep_ground = true;
-      continue;
-    }
-    if (f == "--quiet") {
-      a.quiet = true;
-      continue;
-    }
-    if (i + 1 >= argc) usage("missing value or unknown option " + f);
-    const char* v = argv[++i];
-    if (f == "--source")
-      single.source = v;
-    else if (f == "--target")
-      single.target = v;
-    else if (f == "--flow")
-      single.flow = v;
-    else if (f == "--labels")
-      single.labels = v;
-    else if (f == "--ground0")
-      single.ground0 = v;
-    else if (f == "--ground1")
-      single.ground1 = v;
-    else if (f == "--gt")
-      single.gt = v;
-    else if (f == "--classes")
-      single.classes = v;
-    else if (f == "--dir")
-      dirs.push_back(v);
-    else if (f == "--list")
-      list = v;
-    else if (f == "--flow-name")
-      a.flow_name = v;
-    else if (f == "--out")
-      a.out = v;
-    else if (f == "--json")
-      a.json = v;
-    else if (f == "--png")
-      a.png = v;
-    else if (f == "--cluster")
-      a.cluster = v;
-    else if (f == "--metrics")
-      a.metrics_preset = v;
-    else if (f == "--eps")
-      a.eps = number(f, v);
-    else if (f == "--png-resolution")
-      a.png_resolution = number(f, v);
-    else if (f == "--png-radius")
-      a.png_radius = integer(f, v);
-    else if (f == "--min-points")
-      a.min_points = integer(f, v);
-    else if (f == "--k")
-      a.opt.k = integer(f, v);
-    else if (f == "--step")
-      a.opt.voting_step = number(f, v);
-    else if (f == "--threads")
-      a.opt.num_threads = integer(f, v);
-    else
-      usage("unknown option " + f);
-  }
-  if (a.cluster != "hdbscan" && a.cluster != "dbscan") usage("--cluster must be hdbscan or dbscan");
-  if (a.metrics_preset != "official" && a.metrics_preset != "opensceneflow")
-    usage("--metrics must be official or opensceneflow");
-  if (a.out.empty()) usage("--out DIR is required");
-  if (a.opt.num_threads < 0) usage("--threads must be >= 0");
-  const bool any_single = !single.source.empty() || !single.target.empty() || !single.flow.empty();
-  if (any_single + !dirs.empty() + !list.empty() != 1)
-    usage("give exactly one of --source/--target/--flow, --dir or --list");
-  if (any_single) {
-    if (single.source.empty() || single.target.empty() || single.flow.empty())
-      usage("--source, --target and --flow go together");
-    if (single.gt.empty() != single.classes.empty()) usage("--gt and --classes go together");
-    if (single.ground0.empty() != single.ground1.empty())
-      usage("--ground0 and --ground1 go together");
-    a.frames.push_back(single);
-  }
-  if (!list.empty()) {
-    std::ifstream in(list);
-    if (!in) {
-      std::fprintf(stderr, "rvloss-refine: error: cannot read list %s\n", list.c_str());
-      std::exit(1);
-    }
-    for (std::string line; std::getline(in, line);) {
-      while (!line.empty() && (line.back() == '\r' || line.back() == ' ')) line.pop_back();
-      if (!line.empty() && line[0] != '#') dirs.push_back(line);
-    }
-    if (dirs.empty()) usage("list " + list + " names no frame");
-  }
-  for (const std::string& d : dirs) a.frames.push_back(from_dir(d, a.flow_name));
-  if (!a.json.empty() && a.frames[0].gt.empty())
-    usage("--json needs ground truth (--gt/--classes)");
-  return a;
-}
+using refine_cli::Args;
+using refine_cli::FramePaths;
 
 /// A (N, 3) float32 or float64 array, as float.
 Cloud load_cloud(const std::string& path, const char* what) {
@@ -226,6 +79,26 @@ Eigen::VectorXi load_index(const std::string& path, const char* what, bool mask)
                      (mask ? "bool, uint8 or int32" : "int32") + ", got " +
                      npy::dtype_name(a.dtype));
   return npy::load_labels(path);
+}
+
+/// The rows to keep (1) of a ground mask (1 = ground, 0 = not); other values are errors.
+Eigen::VectorXi load_keep(const std::string& path) {
+  const Eigen::VectorXi g = load_index(path, "ground mask", true);
+  for (Eigen::Index i = 0; i < g.size(); ++i)
+    if (g[i] != 0 && g[i] != 1)
+      throw rvloss::invalid_argument(path, "ground mask value " + std::to_string(g[i]) +
+                                               " in row " + std::to_string(i) +
+                                               " (expected 0 or 1)");
+  return 1 - g.array();
+}
+
+/// Number of distinct labels >= 0.
+std::size_t count_clusters(const Eigen::VectorXi& labels) {
+  std::vector<int> v;
+  for (Eigen::Index i = 0; i < labels.size(); ++i)
+    if (labels[i] >= 0) v.push_back(labels[i]);
+  std::sort(v.begin(), v.end());
+  return static_cast<std::size_t>(std::unique(v.begin(), v.end()) - v.begin());
 }
 
 void require_rows(Eigen::Index got, Eigen::Index want, const std::string& path, const char* of) {
@@ -295,26 +168,95 @@ void progress(std::size_t done, std::size_t total, bool quiet) {
   std::fflush(stderr);
 }
 
-/// Files written to temporary names, renamed together by commit(), removed otherwise.
+/// A new empty file named `pattern` with its trailing XXXXXX replaced (mkstemp: never an
+/// existing file); returns its name.
+std::string new_file(const std::string& pattern) {
+  std::string name = pattern;
+  const int fd = mkstemp(name.data());
+  if (fd < 0) throw std::runtime_error("cannot create " + pattern + ": " + std::strerror(errno));
+  close(fd);
+  return name;
+}
+
+/// Files written to new temporary names, renamed into place together by commit(), removed
+/// otherwise.
 class Staging {
  public:
+  /// A new temporary file beside `final_path` (no existing file is touched).
   std::string temp_for(const std::string& final_path) {
-    const std::string tmp = final_path + ".tmp-rvloss-refine";
-    files_.emplace_back(tmp, final_path);
-    return tmp;
+    const std::string key = fs::absolute(final_path).lexically_normal().string();
+    for (const Entry& e : files_)
+      if (e.key == key) throw std::runtime_error(final_path + " would be written twice");
+    files_.push_back({new_file(final_path + ".tmp-rvloss-refine-XXXXXX"), final_path, key});
+    return files_.back().temp;
   }
+  /// Renames every file into place, all or nothing: files to be replaced are first moved aside
+  /// and are put back if any rename fails.
   void commit() {
-    for (const auto& [tmp, fin] : files_) fs::rename(tmp, fin);
+    std::vector<std::pair<std::string, std::string>> aside;  // (final, its backup)
+    std::vector<std::string> placed, spare;
+    std::error_code ec;
+    try {
+      for (const Entry& e : files_) {
+        const fs::file_status st = fs::symlink_status(e.final, ec);
+        if (!fs::exists(st)) continue;
+        if (fs::is_directory(st)) throw std::runtime_error(e.final + " is a directory");
+        spare.push_back(new_file(e.final + ".old-rvloss-refine-XXXXXX"));
+        fs::rename(e.final, spare.back());
+        aside.emplace_back(e.final, spare.back());
+        spare.pop_back();
+      }
+      for (const Entry& e : files_) {
+        fs::rename(e.temp, e.final);
+        placed.push_back(e.final);
+      }
+    } catch (...) {
+      for (const std::string& f : placed) fs::remove(f, ec);
+      for (const auto& [fin, backup] : aside) fs::rename(backup, fin, ec);
+      for (const std::string& f : spare) fs::remove(f, ec);
+      throw;
+    }
+    for (const auto& entry : aside) fs::remove(entry.second, ec);
     files_.clear();
   }
   ~Staging() {
     std::error_code ec;
-    for (const auto& f : files_) fs::remove(f.first, ec);
+    for (const Entry& e : files_) fs::remove(e.temp, ec);
   }
 
  private:
-  std::vector<std::pair<std::string, std::string>> files_;
+  struct Entry {
+    std::string temp, final, key;
+  };
+  std::vector<Entry> files_;
 };
+
+/// Creates folder `dir` and its missing parents, recording each one it creates in `created`.
+void make_dirs(const std::string& dir, std::vector<std::string>& created) {
+  std::vector<fs::path> missing;
+  fs::path start = fs::path(dir).lexically_normal();
+  if (!start.has_filename() && start.has_relative_path()) start = start.parent_path();  // "a/b/"
+  for (fs::path p = start; !p.empty() && !refine_cli::exists(p.string()); p = p.parent_path()) {
+    missing.push_back(p);
+    if (p == p.parent_path()) break;
+  }
+  for (auto it = missing.rbegin(); it != missing.rend(); ++it) {
+    if (!fs::create_directory(*it))
+      throw std::runtime_error("cannot create folder " + it->string() + ": it appeared meanwhile");
+    created.push_back(it->string());
+  }
+}
+
+/// printf() onto `out`.
+__attribute__((format(printf, 2, 3))) void appendf(std::ostringstream& out, const char* fmt, ...) {
+  va_list args;
+  va_start(args, fmt);
+  char buf[1024];
+  const int n = std::vsnprintf(buf, sizeof buf, fmt, args);
+  va_end(args);
+  if (n > 0)
+    out.write(buf, std::min<std::streamsize>(n, static_cast<std::streamsize>(sizeof buf) - 1));
+}
 
 std::string one_line(std::string s) {
   for (char& c : s)
@@ -325,22 +267,41 @@ std::string one_line(std::string s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Args args = parse(argc, argv);
-  const metrics::Options mopt = args.metrics_preset == "opensceneflow"
-                                    ? metrics::Options::opensceneflow()
-                                    : metrics::Options::official();
-  std::vector<std::string> created_dirs;
+  const auto bad_usage = [](const std::exception& e) {
+    std::fprintf(stderr, "rvloss-refine: usage: %s (--help for the options)\n",
+                 one_line(e.what()).c_str());
+    return 2;
+  };
+  const auto error = [](const std::exception& e) {
+    std::fprintf(stderr, "rvloss-refine: error: %s\n", one_line(e.what()).c_str());
+    return 1;
+  };
+  Args args;
   try {
+    args = refine_cli::parse(std::vector<std::string>(argv + 1, argv + argc));
+    if (args.help) {
+      std::fputs(refine_cli::usage_text(), stdout);
+      return 0;
+    }
+    refine_cli::resolve_frames(args);
+  } catch (const refine_cli::usage_error& e) {
+    return bad_usage(e);
+  } catch (const std::exception& e) {
+    return error(e);
+  }
+  std::vector<std::string> created_dirs;
+  std::ostringstream report;  // stdout, printed once the outputs are in place
+  try {
+    const metrics::Options mopt = args.metrics_preset == "opensceneflow"
+                                      ? metrics::Options::opensceneflow()
+                                      : metrics::Options::official();
     Staging staging;
     metrics::Accumulator acc_input(mopt), acc_rigid(mopt), acc_free(mopt);
     bool have_gt = false;
     Stage total;
     const std::size_t n = args.frames.size();
     const bool many = n > 1;
-    if (!fs::exists(args.out)) {
-      fs::create_directories(args.out);
-      created_dirs.push_back(args.out);
-    }
+    make_dirs(args.out, created_dirs);
     progress(0, n, args.quiet || !many);
     rvloss::Workspace<Cloud::Scalar> ws;  // the tree and buffers serve frame after frame
     for (std::size_t fi = 0; fi < n; ++fi) {
@@ -355,8 +316,8 @@ int main(int argc, char** argv) {
         Eigen::VectorXi keep0 = Eigen::VectorXi::Ones(P0.rows());
         Eigen::VectorXi keep1 = Eigen::VectorXi::Ones(P1.rows());
         if (!fp.ground0.empty() && !args.keep_ground) {
-          keep0 = 1 - load_index(fp.ground0, "ground mask", true).array().min(1);
-          keep1 = 1 - load_index(fp.ground1, "ground mask", true).array().min(1);
+          keep0 = load_keep(fp.ground0);
+          keep1 = load_keep(fp.ground1);
           require_rows(keep0.size(), P0.rows(), fp.ground0, "source");
           require_rows(keep1.size(), P1.rows(), fp.ground1, "target");
         }
@@ -420,10 +381,7 @@ int main(int argc, char** argv) {
           char name[32];
           std::snprintf(name, sizeof name, "/%04zu", fi);
           dir += name;
-          if (!fs::exists(dir)) {
-            fs::create_directories(dir);
-            created_dirs.push_back(dir);
-          }
+          make_dirs(dir, created_dirs);
         }
         npy::save_matrix(staging.temp_for(dir + "/rigid.npy"), rigid_full);
         npy::save_matrix(staging.temp_for(dir + "/free.npy"), free_full);
@@ -444,9 +402,9 @@ int main(int argc, char** argv) {
         st.write = seconds_since(t0);
 
         if (!many) {
-          std::printf("frame %s: %td + %td points (%td + %td after ground removal), %d clusters\n",
-                      fp.source.c_str(), P0.rows(), P1.rows(), Q0.rows(), Q1.rows(),
-                      c0.size() ? c0.maxCoeff() + 1 : 0);
+          report << "frame " << fp.source << ": " << P0.rows() << " + " << P1.rows() << " points ("
+                 << Q0.rows() << " + " << Q1.rows() << " after ground removal), "
+                 << count_clusters(c0) << " clusters\n";
         }
         total.load += st.load;
         total.cluster += st.cluster;
@@ -467,27 +425,27 @@ int main(int argc, char** argv) {
       }
     }
 
-    std::printf(
-        "times (s, %zu frame%s, %d threads): load %.3f, cluster %.3f, refine %.3f (trees %.3f, "
-        "stage-1 NN %.3f, stage-1 votes %.3f, stage-2 %.3f, free-form %.3f), metrics %.3f, "
-        "write %.3f\n",
-        n, n == 1 ? "" : "s", rvloss::resolve_threads(args.opt.num_threads), total.load,
-        total.cluster, total.refine.total, total.refine.trees, total.refine.stage1,
-        total.refine.vote1, total.refine.stage2, total.refine.free, total.metrics, total.write);
+    appendf(report,
+            "times (s, %zu frame%s, %d threads): load %.3f, cluster %.3f, refine %.3f (trees %.3f, "
+            "stage-1 NN %.3f, stage-1 votes %.3f, stage-2 %.3f, free-form %.3f), metrics %.3f, "
+            "write %.3f\n",
+            n, n == 1 ? "" : "s", rvloss::resolve_threads(args.opt.num_threads), total.load,
+            total.cluster, total.refine.total, total.refine.trees, total.refine.stage1,
+            total.refine.vote1, total.refine.stage2, total.refine.free, total.metrics, total.write);
     if (have_gt) {
       const std::pair<const char*, const metrics::Accumulator*> rows[] = {
           {"input", &acc_input}, {"rigid", &acc_rigid}, {"free", &acc_free}};
-      std::printf("%-6s %8s %8s %8s %8s %8s | %8s %8s %8s %8s\n", "flow", "dyn.mean", "CAR", "O.V.",
-                  "PED", "VRU", "3way", "FD", "FS", "BS");
+      appendf(report, "%-6s %8s %8s %8s %8s %8s | %8s %8s %8s %8s\n", "flow", "dyn.mean", "CAR",
+              "O.V.", "PED", "VRU", "3way", "FD", "FS", "BS");
       for (const auto& [name, acc] : rows) {
         const metrics::Report r = acc->report();
         const auto& b = r.bucketed;
-        std::printf("%-6s %8.4f %8.4f %8.4f %8.4f %8.4f | %8.4f %8.4f %8.4f %8.4f\n", name,
-                    b.mean_dynamic, b[metrics::Bucket::car].dynamic,
-                    b[metrics::Bucket::other_vehicles].dynamic,
-                    b[metrics::Bucket::pedestrian].dynamic, b[metrics::Bucket::wheeled_vru].dynamic,
-                    r.three_way.mean, r.three_way.foreground_dynamic, r.three_way.foreground_static,
-                    r.three_way.background_static);
+        appendf(report, "%-6s %8.4f %8.4f %8.4f %8.4f %8.4f | %8.4f %8.4f %8.4f %8.4f\n", name,
+                b.mean_dynamic, b[metrics::Bucket::car].dynamic,
+                b[metrics::Bucket::other_vehicles].dynamic, b[metrics::Bucket::pedestrian].dynamic,
+                b[metrics::Bucket::wheeled_vru].dynamic, r.three_way.mean,
+                r.three_way.foreground_dynamic, r.three_way.foreground_static,
+                r.three_way.background_static);
       }
       if (!args.json.empty()) {
         std::ofstream js(staging.temp_for(args.json));
@@ -499,12 +457,12 @@ int main(int argc, char** argv) {
       }
     }
     staging.commit();
+    std::fputs(report.str().c_str(), stdout);
     return 0;
   } catch (const std::exception& e) {
     std::error_code ec;
     for (auto it = created_dirs.rbegin(); it != created_dirs.rend(); ++it) fs::remove(*it, ec);
     if (args.frames.size() > 1 && !args.quiet) std::fprintf(stderr, "\n");
-    std::fprintf(stderr, "rvloss-refine: error: %s\n", one_line(e.what()).c_str());
-    return 1;
+    return error(e);
   }
 }

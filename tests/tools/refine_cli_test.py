@@ -9,6 +9,7 @@ leave no output behind. Inputs are generated here at run time.
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -145,6 +146,112 @@ def main():
     check(r.returncode == 2 and not (work / "x").exists(), "--k abc is a usage error (2)")
     r = run(a.tool, ["--dir", str(good), "--out", str(work / "y"), "--k", "0"])
     check(r.returncode == 1 and not (work / "y").exists(), "--k 0 is rejected by refine")
+
+    # Issue 16, finding 6: nothing left behind on failure, multi-file output all or nothing,
+    # existing files at temporary names untouched.
+    bad = work / "bad_truncated_target"  # made by bad_case above
+
+    def content(path):
+        return path.read_bytes() if path.is_file() else None
+
+    def one_error_line(r):
+        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        return r.returncode == 1 and len(lines) == 1 and lines[0].startswith("rvloss-refine: error:")
+
+    r = run(a.tool, ["--dir", str(bad), "--out", str(work / "n1" / "n2" / "n3")])
+    check(one_error_line(r) and not (work / "n1").exists(),
+          "finding 6: --out a/b/c with a bad input removes a/b/c and its created parents")
+    keep = work / "out_keep"
+    keep.mkdir()
+    (keep / "rigid.npy").write_bytes(b"OLD")
+    (keep / "free.npy").mkdir()
+    r = run(a.tool, ["--dir", str(good), "--out", str(keep), "--k", "3"])
+    check(one_error_line(r) and content(keep / "rigid.npy") == b"OLD"
+          and (keep / "free.npy").is_dir() and r.stdout == ""
+          and sorted(p.name for p in keep.iterdir()) == ["free.npy", "rigid.npy"],
+          "finding 6: a failing rename (free.npy is a folder) keeps rigid.npy and prints nothing")
+    for flag in ("--json", "--png"):
+        target = work / f"existing_dir{flag}"
+        target.mkdir()
+        out_dir = work / f"out_existing{flag}"
+        r = run(a.tool, ["--dir", str(good), "--out", str(out_dir), flag, str(target)])
+        check(one_error_line(r) and not out_dir.exists() and target.is_dir()
+              and not list(target.iterdir()) and r.stdout == ""
+              and not list(work.glob("existing_dir*.tmp-*")),
+              f"finding 6: {flag} naming an existing folder writes nothing and prints nothing")
+    coll = work / "out_collision"
+    coll.mkdir()
+    (coll / "rigid.npy.tmp-rvloss-refine").write_bytes(b"MINE")
+    r = run(a.tool, ["--dir", str(bad), "--out", str(coll)])
+    r2 = run(a.tool, ["--dir", str(good), "--out", str(coll)])
+    check(one_error_line(r) and r2.returncode == 0
+          and content(coll / "rigid.npy.tmp-rvloss-refine") == b"MINE"
+          and sorted(p.name for p in coll.iterdir())
+          == ["free.npy", "rigid.npy", "rigid.npy.tmp-rvloss-refine"],
+          "finding 6: an existing file at the old temporary name is neither used nor deleted")
+
+    # Finding 7: unreadable frame folders exit 1 with one line (once SIGABRT, exit 134).
+    long_dir = work / ("x" * 300)
+    r = run(a.tool, ["--dir", str(long_dir), "--out", str(work / "out_long")])
+    check(one_error_line(r) and not (work / "out_long").exists(),
+          f"finding 7: --dir with a 300-character component exits 1 (exit {r.returncode})")
+    (work / "long.txt").write_text(f"{good}\n{long_dir}\n")
+    r = run(a.tool, ["--list", str(work / "long.txt"), "--out", str(work / "out_long_list")])
+    check(one_error_line(r) and not (work / "out_long_list").exists(),
+          f"finding 7: --list naming a 300-character component exits 1 (exit {r.returncode})")
+    loop = work / "loop"
+    loop.symlink_to(loop)
+    r = run(a.tool, ["--dir", str(loop / "frame"), "--out", str(work / "out_loop")])
+    check(one_error_line(r) and not (work / "out_loop").exists(),
+          f"finding 7: --dir below a symbolic link loop exits 1 (exit {r.returncode})")
+    if os.geteuid() != 0:  # root searches any folder; the link loop above covers the same path
+        locked = work / "locked"
+        shutil.copytree(good, locked / "frame")
+        locked.chmod(0)
+        r = run(a.tool, ["--dir", str(locked / "frame"), "--out", str(work / "out_locked")])
+        locked.chmod(0o755)
+        check(one_error_line(r) and not (work / "out_locked").exists(),
+              f"finding 7: --dir below an unsearchable folder exits 1 (exit {r.returncode})")
+
+    # Finding 8: integer options out of the int range are usage errors (once undefined
+    # behaviour); cluster counts for labels near INT_MAX and non-contiguous labels; ground
+    # masks hold 0 or 1; usage errors are one line.
+    def usage_line(r):
+        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        return r.returncode == 2 and len(lines) == 1 and lines[0].startswith("rvloss-refine: usage:")
+
+    for flag, value in [("--k", "1e10"), ("--k", "nan"), ("--k", "2147483648"),
+                        ("--k", "-2147483649"), ("--k", "2.5"), ("--threads", "1e12"),
+                        ("--min-points", "1e10"), ("--png-radius", "inf")]:
+        out_dir = work / "out_int"
+        r = run(a.tool, ["--dir", str(good), "--out", str(out_dir), flag, value])
+        check(usage_line(r) and not out_dir.exists(),
+              f"finding 8: {flag} {value} is a one-line usage error (exit {r.returncode})")
+    for name, labels, want in [("int_max", (2**31 - 1, 5), 2), ("gap", (0, 7), 2),
+                               ("one", (3, 3), 1)]:
+        d = work / f"labels_{name}"
+        shutil.copytree(good, d)
+        lab = np.full(len(pc0), -1, np.int32)
+        lab[:300], lab[300:500] = labels
+        np.save(d / "labels0.npy", lab)
+        r = run(a.tool, ["--dir", str(d), "--out", str(work / f"out_labels_{name}")])
+        check(r.returncode == 0 and f", {want} clusters" in r.stdout,
+              f"finding 8: labels {labels} count {want} clusters ({r.stdout.splitlines()[:1]})")
+    for name, mask in [("minus_one", np.r_[np.zeros(900), -np.ones(100)].astype(np.int32)),
+                       ("two", np.r_[np.zeros(900), np.full(100, 2)].astype(np.uint8))]:
+        d = work / f"ground_{name}"
+        shutil.copytree(good, d)
+        np.save(d / "ground0.npy", mask)
+        out_dir = work / f"out_ground_{name}"
+        r = run(a.tool, ["--dir", str(d), "--out", str(out_dir)])
+        check(one_error_line(r) and "expected 0 or 1" in r.stderr and not out_dir.exists(),
+              f"finding 8: ground mask {name} is an error (exit {r.returncode})")
+    for args_ in (["--dir", str(good)], ["--bogus"], ["--dir", str(good), "--out"],
+                  ["--out", str(work / "u"), "--cluster", "kmeans", "--dir", str(good)]):
+        r = run(a.tool, args_)
+        check(usage_line(r) and not (work / "u").exists(), f"usage error {args_[-1]} is one line")
+    r = run(a.tool, ["--help"])
+    check(r.returncode == 0 and r.stdout.startswith("usage: rvloss-refine"), "--help prints usage")
 
     print(f"refine_cli_test: {len(failures)} failure(s)")
     return 1 if failures else 0
