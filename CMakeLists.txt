@@ -7,6 +7,7 @@ option(RVLOSS_BUILD_BENCH "Build rvloss's Google Benchmark suite" ${PROJECT_IS_T
 option(RVLOSS_BUILD_EXAMPLES "Build rvloss's examples" ${PROJECT_IS_TOP_LEVEL})
 option(RVLOSS_INSTALL "Generate rvloss's install rules" ON)
 option(RVLOSS_WERROR "Treat warnings as errors on rvloss's own targets" OFF)
+option(RVLOSS_BUILD_FUZZERS "Build rvloss's libFuzzer targets (clang only, tests/fuzz)" OFF)
 
 include(GNUInstallDirs)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
@@ -39,12 +40,14 @@ endif()
 
 include(cmake/rvlossCuda.cmake)  # RVLOSS_CUDA: the optional rvloss::cuda target
 
-if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES)
+if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES OR RVLOSS_BUILD_FUZZERS)
   include(cmake/rvlossWarnings.cmake)
 endif()
 if(RVLOSS_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+elseif(RVLOSS_BUILD_FUZZERS)
+  add_subdirectory(tests/fuzz)
 endif()
 if(RVLOSS_BUILD_BENCH)
   add_subdirectory(bench)

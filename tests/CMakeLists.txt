@@ -96,3 +96,6 @@ add_test(NAME consumer_add_subdirectory
 
 # The CUDA backend: on Thrust's OMP system (no GPU needed) and, with RVLOSS_CUDA, built by nvcc.
 add_subdirectory(cuda)
+
+# Fuzz targets: the seed and regression corpora replayed by every build (tests/fuzz).
+add_subdirectory(fuzz)
