@@ -43,7 +43,8 @@ run_target() {
   mkdir -p "$build/corpus/$t" "$out" "$build/logs" "$root/tests/fuzz/regressions/$t"
   local extra=()
   [ -f "$root/tests/fuzz/$t.dict" ] && extra+=(-dict="$root/tests/fuzz/$t.dict")
-  local rc=0
+  local rc=0 t0
+  t0=$(date +%s)
   ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
     "$build/tests/fuzz/fuzz_$t" -max_total_time="$seconds" -timeout=20 -rss_limit_mb=2560 \
     -max_len=4096 -print_final_stats=1 -artifact_prefix="$out/" "${extra[@]}" \
@@ -63,7 +64,7 @@ run_target() {
     echo "fuzz: $t exited with $rc without an artifact (log: $log)"
     found=1
   fi
-  printf 'fuzz: %-12s %s s, %s executions, cov: %s, ft: %s, %s\n' "$t" "$seconds" \
+  printf 'fuzz: %-12s %s s, %s executions, cov: %s, ft: %s, %s\n' "$t" "$(($(date +%s) - t0))" \
     "${execs:-?}" "${cov:-?}" "${ft:-?}" "$([ "$found" -eq 0 ] && echo 'no finding' || echo FINDING)"
   [ "$found" -eq 0 ]
 }

@@ -112,7 +112,9 @@ struct HdbscanResult {
   Eigen::VectorXd probabilities;
   /// #C per-cluster persistence scores (the package's `cluster_persistence_`).
   Eigen::VectorXd cluster_persistence;
-  /// Number of clusters #C.
+  /// Number of clusters #C. As in the package, the whole cloud selected as one cluster
+  /// (allow_single_cluster) may label no point when cluster_selection_epsilon leaves every
+  /// point below it.
   int num_clusters = 0;
   /// The condensed tree the clusters were selected from.
   HdbscanCondensedTree condensed_tree;

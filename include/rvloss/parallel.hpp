@@ -25,8 +25,10 @@ inline int resolve_threads(int requested) {
 }
 
 /// Calls `fn(begin, end, thread_id)` on disjoint chunks of [0, n) of at most `grain` items,
-/// handed out dynamically to `threads` threads (0 = all cores). The first exception thrown by
-/// any chunk is rethrown on the calling thread after all threads have stopped.
+/// handed out dynamically to `threads` threads (0 = all cores). After a chunk throws, no new
+/// chunk starts; once all threads have stopped, the exception of the lowest chunk that threw is
+/// rethrown on the calling thread. Chunks are handed out in order, so every chunk below it ran:
+/// the exception is the one a single thread meets first, whatever the thread count.
 template <class Fn>
 void parallel_for(std::size_t n, int threads, std::size_t grain, Fn&& fn) {
   if (n == 0) return;
@@ -41,20 +43,22 @@ void parallel_for(std::size_t n, int threads, std::size_t grain, Fn&& fn) {
   std::atomic<std::size_t> next{0};
   std::atomic<bool> stop{false};
   std::exception_ptr error;
+  std::size_t error_chunk = chunks;
   std::mutex error_mutex;
   auto worker = [&](int id) {
-    try {
-      for (;;) {
-        if (stop.load(std::memory_order_relaxed)) return;
-        const std::size_t c = next.fetch_add(1, std::memory_order_relaxed);
-        if (c >= chunks) return;
-        const std::size_t b = c * grain;
+    for (;;) {
+      if (stop.load(std::memory_order_relaxed)) return;
+      const std::size_t c = next.fetch_add(1, std::memory_order_relaxed);
+      if (c >= chunks) return;
+      const std::size_t b = c * grain;
+      try {
         fn(b, std::min(n, b + grain), id);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (c < error_chunk) error = std::current_exception(), error_chunk = c;
+        stop = true;
+        return;
       }
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(error_mutex);
-      if (!error) error = std::current_exception();
-      stop = true;
     }
   };
   std::vector<std::thread> pool;

@@ -190,7 +190,10 @@ void check_hdbscan(const Cloud<Scalar>& P, Reader& r) {
            std::to_string(pr));
     if (l >= 0) ++members[static_cast<std::size_t>(l)];
   }
-  for (const int count : members) expect(count > 0, "every hdbscan cluster has points");
+  // Only the root, selected with allow_single_cluster, may keep no point (as in the package,
+  // when cluster_selection_epsilon leaves every point below it).
+  if (!h.allow_single_cluster)
+    for (const int count : members) expect(count > 0, "every hdbscan cluster has points");
   for (Eigen::Index c2 = 0; c2 < a.cluster_persistence.size(); ++c2)
     expect(std::isfinite(a.cluster_persistence[c2]) && a.cluster_persistence[c2] >= 0,
            "hdbscan persistence is finite and >= 0");
