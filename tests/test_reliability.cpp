@@ -1,5 +1,5 @@
 // Regression tests of issue 16's findings in the library (each failed before its fix), and
-// of the limits that fixed them (docs/semantics.md "Errors" and "Limits").
+// of the limits that fixed them (docs/semantics.md, "Errors").
 
 #include <doctest/doctest.h>
 

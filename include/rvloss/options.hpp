@@ -16,7 +16,7 @@ struct Options {
   int num_threads = 0;        ///< worker threads, 0 = all cores; results do not depend on it
   /// Most stage-2 votes (sum over clusters of size x k_eff) one runoff vote may take: about 12
   /// bytes and one NN search each. A call that needs more throws rvloss::invalid_argument("k")
-  /// before it allocates them (docs/semantics.md "Limits").
+  /// before it allocates them (docs/semantics.md, "Magnitudes, precision and memory").
   std::size_t max_votes = std::size_t{1} << 24;
 };
 
