@@ -40,6 +40,7 @@ echo "fuzz: built in $(($(date +%s) - start)) s; running ${targets[*]} for $seco
 
 run_target() {
   local t=$1 out="$build/findings/$1" log="$build/logs/$1.log"
+  rm -rf "$out"  # this run's findings only
   mkdir -p "$build/corpus/$t" "$out" "$build/logs" "$root/tests/fuzz/regressions/$t"
   local extra=()
   [ -f "$root/tests/fuzz/$t.dict" ] && extra+=(-dict="$root/tests/fuzz/$t.dict")
