@@ -14,6 +14,7 @@ else()
   set(rvloss_python_default OFF)
 endif()
 option(RVLOSS_PYTHON "Build the Python extension rvloss._core (python/)" ${rvloss_python_default})
+option(RVLOSS_BUILD_FUZZERS "Build rvloss's libFuzzer targets (clang only, tests/fuzz)" OFF)
 
 include(GNUInstallDirs)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
@@ -46,12 +47,15 @@ endif()
 
 include(cmake/rvlossCuda.cmake)  # RVLOSS_CUDA: the optional rvloss::cuda target
 
-if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES OR RVLOSS_PYTHON)
+if(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_BENCH OR RVLOSS_BUILD_EXAMPLES OR RVLOSS_PYTHON OR
+   RVLOSS_BUILD_FUZZERS)
   include(cmake/rvlossWarnings.cmake)
 endif()
 if(RVLOSS_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+elseif(RVLOSS_BUILD_FUZZERS)
+  add_subdirectory(tests/fuzz)
 endif()
 if(RVLOSS_BUILD_BENCH)
   add_subdirectory(bench)

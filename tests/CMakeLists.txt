@@ -20,6 +20,7 @@ add_executable(rvloss_tests
   test_png.cpp
   test_points.cpp
   test_refine.cpp
+  test_reliability.cpp
   test_se2.cpp
   test_selection.cpp
   test_spatial_order.cpp
@@ -124,3 +125,6 @@ endif()
 
 # The CUDA backend: on Thrust's OMP system (no GPU needed) and, with RVLOSS_CUDA, built by nvcc.
 add_subdirectory(cuda)
+
+# Fuzz targets: the seed and regression corpora replayed by every build (tests/fuzz).
+add_subdirectory(fuzz)

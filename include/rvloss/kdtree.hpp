@@ -13,6 +13,10 @@
 /// inside the outer box of the current node. A hint only says where to look first. `knn` and
 /// `radius_visit` go to nanoflann (its public API only, 1.4.3 to 1.12.1), on an index built on
 /// their first use.
+///
+/// Distances are squared, in `Scalar` arithmetic; answers are exact while they are finite,
+/// i.e. for points and queries within detail::coordinate_limit() (2^60 for float, 2^508 for
+/// double), which compute(), refine() and dbscan() check.
 
 #include <Eigen/Core>
 #include <algorithm>
