@@ -132,21 +132,13 @@ def rvLoss(
     return out
 
 
-_DEFAULTS = {
-    "voting_step": 0.01,
-    "k": 10,
-    "bidirectional": True,
-    "rigid_weight": 1.0,
-    "free_weight": 1.0,
-    "num_threads": 0,
-}
-
-
 def _options(options: dict) -> dict:
-    unknown = sorted(set(options) - set(_DEFAULTS))
+    unknown = sorted(set(options) - set(rvtorch.DEFAULTS))
     if unknown:
-        raise TypeError(f"{unknown[0]}: not an option of rvLoss (options: {', '.join(_DEFAULTS)})")
-    return rvtorch._check_options(**{**_DEFAULTS, **options})
+        raise TypeError(
+            f"{unknown[0]}: not an option of rvLoss (options: {', '.join(rvtorch.DEFAULTS)})"
+        )
+    return rvtorch._check_options(**{**rvtorch.DEFAULTS, **options})
 
 
 def make_loss(*, noise_labels: Any = (0,), **options) -> Callable[..., dict[str, Tensor]]:

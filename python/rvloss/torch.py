@@ -93,13 +93,54 @@ def _integer(name: str, v: Any, low: int) -> int:
     return int(v)
 
 
-def _check_options(voting_step, k, bidirectional, rigid_weight, free_weight, num_threads) -> dict:
+def _choice(name: str, v: Any, choices: tuple) -> str:
+    if not isinstance(v, str):
+        raise TypeError(f"{name}: expected one of {', '.join(choices)}, got {type(v).__name__}")
+    if v not in choices:
+        raise ValueError(f"{name}: expected one of {', '.join(choices)}, got {v!r}")
+    return v
+
+
+#: The options of :func:`rvloss` and their defaults (those of :func:`rvloss.compute`).
+DEFAULTS = {
+    "voting_step": 0.01,
+    "k": 10,
+    "selection": "votes",
+    "rigid_model": "translation",
+    "yaw_step": 0.005,
+    "se2_gate": 0.5,
+    "se2_iterations": 10,
+    "bidirectional": True,
+    "rigid_weight": 1.0,
+    "free_weight": 1.0,
+    "num_threads": 0,
+}
+
+
+def _check_options(
+    voting_step,
+    k,
+    bidirectional,
+    rigid_weight,
+    free_weight,
+    num_threads,
+    selection="votes",
+    rigid_model="translation",
+    yaw_step=0.005,
+    se2_gate=0.5,
+    se2_iterations=10,
+) -> dict:
     """The options as a dict of plain Python values; TypeError/ValueError naming a bad one."""
     if not isinstance(bidirectional, (bool, np.bool_)):
         raise TypeError(f"bidirectional: expected a bool, got {type(bidirectional).__name__}")
     return {
         "voting_step": _real("voting_step", voting_step, True),
         "k": _integer("k", k, 1),
+        "selection": _choice("selection", selection, ("votes", "consistency")),
+        "rigid_model": _choice("rigid_model", rigid_model, ("translation", "se2")),
+        "yaw_step": _real("yaw_step", yaw_step, True),
+        "se2_gate": _real("se2_gate", se2_gate, True),
+        "se2_iterations": _integer("se2_iterations", se2_iterations, 1),
         "bidirectional": bool(bidirectional),
         "rigid_weight": _real("rigid_weight", rigid_weight, False),
         "free_weight": _real("free_weight", free_weight, False),
@@ -456,6 +497,11 @@ def rvloss(
     *,
     voting_step: float = 0.01,
     k: int = 10,
+    selection: str = "votes",
+    rigid_model: str = "translation",
+    yaw_step: float = 0.005,
+    se2_gate: float = 0.5,
+    se2_iterations: int = 10,
     bidirectional: bool = True,
     rigid_weight: float = 1.0,
     free_weight: float = 1.0,
@@ -480,6 +526,9 @@ def rvloss(
         As in :func:`rvloss.compute`: the bin width of the vote (m), the candidates per
         cluster, whether the backward term is added, the weights of the rigid and free-form
         terms, and the threads (0 = all cores; a batch shares them among its samples).
+    selection, rigid_model, yaw_step, se2_gate, se2_iterations
+        The opt-in variants of :func:`rvloss.compute` (``'consistency'`` selection, ``'se2'``
+        rigid motion and its settings); the defaults are the paper's.
 
     All tensors of a sample must be on one device. A batch (lists of equal length B of tensors
     of different sizes) is voted in parallel threads; its loss and terms are the means of the
@@ -503,7 +552,19 @@ def rvloss(
         Mismatched rows, tensors on different devices, an empty cloud, NaN or inf, a bad option
         value; the message starts with the argument's name.
     """
-    opts = _check_options(voting_step, k, bidirectional, rigid_weight, free_weight, num_threads)
+    opts = _check_options(
+        voting_step,
+        k,
+        bidirectional,
+        rigid_weight,
+        free_weight,
+        num_threads,
+        selection,
+        rigid_model,
+        yaw_step,
+        se2_gate,
+        se2_iterations,
+    )
     samples, batched = _samples(
         pc0, pc1, est_flow, labels0, labels1, ("pc0", "pc1", "est_flow", "labels0", "labels1")
     )
@@ -525,6 +586,11 @@ class RVLoss(nn.Module):
         *,
         voting_step: float = 0.01,
         k: int = 10,
+        selection: str = "votes",
+        rigid_model: str = "translation",
+        yaw_step: float = 0.005,
+        se2_gate: float = 0.5,
+        se2_iterations: int = 10,
         bidirectional: bool = True,
         rigid_weight: float = 1.0,
         free_weight: float = 1.0,
@@ -532,7 +598,17 @@ class RVLoss(nn.Module):
     ):
         super().__init__()
         self.options = _check_options(
-            voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
+            voting_step,
+            k,
+            bidirectional,
+            rigid_weight,
+            free_weight,
+            num_threads,
+            selection,
+            rigid_model,
+            yaw_step,
+            se2_gate,
+            se2_iterations,
         )
         self._workspaces: list = []
 

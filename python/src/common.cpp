@@ -187,8 +187,23 @@ const ParamTable<rvloss::Options>& options_table() {
     f("bidirectional", &Options::bidirectional, "Add the backward term P1 -> P0.");
     f("rigid_weight", &Options::rigid_weight, "Weight w_r of mean |T'' - F|; finite, >= 0.");
     f("free_weight", &Options::free_weight, "Weight w_f of mean |F'' - F|; finite, >= 0.");
+    f("selection", &Options::selection,
+      "Rigid-flow selection: 'votes' (the paper's stage-2 vote) or 'consistency' "
+      "(docs/semantics.md, Beyond the paper).",
+      Choices<rvloss::Selection>{{"votes", rvloss::Selection::votes},
+                                 {"consistency", rvloss::Selection::consistency}});
+    f("rigid_model", &Options::rigid_model,
+      "Rigid motion of a cluster: 'translation' (the paper's) or 'se2' (translation + yaw).",
+      Choices<rvloss::RigidModel>{{"translation", rvloss::RigidModel::translation},
+                                  {"se2", rvloss::RigidModel::se2}});
+    f("yaw_step", &Options::yaw_step, "se2: yaw bin, radians; finite, > 0.");
+    f("se2_gate", &Options::se2_gate, "se2: inlier radius of the yaw fit, metres; finite, > 0.");
+    f("se2_iterations", &Options::se2_iterations, "se2: most fit updates per cluster; >= 1.");
     f("num_threads", &Options::num_threads,
       "Worker threads, 0 = all cores; results do not depend on it.");
+    f("max_votes", &Options::max_votes,
+      "Most stage-2 votes (cluster size x candidates, summed) of one runoff vote, ~12 bytes "
+      "each; a call that needs more raises ValueError naming k before it allocates them.");
   });
   return table;
 }

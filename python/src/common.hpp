@@ -210,9 +210,15 @@ T cast_value(nb::handle value, const char* name) {
     if (is_bool || !nb::hasattr(value, "__index__"))
       type_error(name, "expected an int, got " + type);
     long long v = 0;
-    if (!nb::try_cast(nb::int_(nb::borrow(value)), v) || v < std::numeric_limits<T>::min() ||
-        v > std::numeric_limits<T>::max())
-      value_error(name, "must fit in a 32-bit int, got " + std::string(nb::repr(value).c_str()));
+    bool fits = nb::try_cast(nb::int_(nb::borrow(value)), v);
+    if constexpr (std::is_unsigned_v<T>)
+      fits = fits && v >= 0 && static_cast<unsigned long long>(v) <= std::numeric_limits<T>::max();
+    else
+      fits = fits && v >= std::numeric_limits<T>::min() && v <= std::numeric_limits<T>::max();
+    if (!fits)
+      value_error(name, std::string(std::is_unsigned_v<T> ? "must be a non-negative 64-bit int"
+                                                          : "must fit in a 32-bit int") +
+                            ", got " + nb::repr(value).c_str());
     return static_cast<T>(v);
   } else {
     if (is_bool || !(nb::hasattr(value, "__float__") || nb::hasattr(value, "__index__")))

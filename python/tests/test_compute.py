@@ -25,6 +25,14 @@ CASES = [
         {"k": 3, "voting_step": 0.05, "bidirectional": False},
         ["--k", "3", "--step", "0.05", "--no-bidirectional"],
     ),
+    (
+        "consistency-se2",
+        20000,
+        6,
+        np.float64,
+        {"selection": "consistency", "rigid_model": "se2"},
+        ["--selection", "consistency", "--rigid-model", "se2"],
+    ),
 ]
 
 
@@ -64,16 +72,24 @@ def test_compute_bit_identical_on_av2(tools, av2_pair, tmp_path):
     assert_identical(rvloss.compute(*load_pair(av2_pair)), expected)
 
 
-@pytest.mark.parametrize("dtype,flags", [(np.float64, []), (np.float32, ["--float"])])
-def test_refine_bit_identical_to_cpp(tools, synthetic, tmp_path, dtype, flags):
+@pytest.mark.parametrize(
+    "dtype,flags,options",
+    [
+        (np.float64, [], {}),
+        (np.float32, ["--float"], {}),
+        (np.float64, ["--selection", "consistency"], {"selection": "consistency"}),
+        (np.float32, ["--float", "--rigid-model", "se2"], {"rigid_model": "se2"}),
+    ],
+)
+def test_refine_bit_identical_to_cpp(tools, synthetic, tmp_path, dtype, flags, options):
     indir = synthetic(20000, 3)
     tools.run("rvloss_dump", "refine", indir, tmp_path, "--k", "5", *flags)
     P0, P1, F0, c0, _ = load_pair(indir, dtype)
-    rigid, free = rvloss.refine(P0, P1, F0, c0, k=5)
+    rigid, free = rvloss.refine(P0, P1, F0, c0, k=5, **options)
     assert rigid.dtype == free.dtype == dtype
     assert np.array_equal(rigid.astype(np.float64), np.load(tmp_path / "rigid.npy"))
     assert np.array_equal(free.astype(np.float64), np.load(tmp_path / "free.npy"))
-    ws_rigid, ws_free = rvloss.Workspace().refine(P0, P1, F0, c0, k=5)
+    ws_rigid, ws_free = rvloss.Workspace().refine(P0, P1, F0, c0, k=5, **options)
     assert np.array_equal(ws_rigid, rigid) and np.array_equal(ws_free, free)
 
 

@@ -3,7 +3,8 @@
 //   rvloss_dump scene N SEED OUTDIR          synthetic pair (bench/bench_scene.hpp): P0 P1 F0 c0 c1
 //   rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS
 //   rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] [--float]
-//                                    [--threads T]
+//                                    [--threads T] [--selection votes|consistency]
+//                                    [--rigid-model translation|se2]
 //   rvloss_dump refine INDIR OUTDIR [--step S] [--k K] [--float] [--threads T]
 // compute reads P0 P1 F0 c0 c1 from INDIR and writes loss grad rigid0 free0 flow1 rigid1 free1
 // nn (float64, int32 for nn) to OUTDIR and prints the loss, the time and the peak memory;
@@ -36,7 +37,8 @@ double peak_rss_mib() {
       "       rvloss_dump dbscan IN.npy OUT.npy EPS MIN_POINTS\n"
       "       rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] "
       "[--float] [--threads T]\n"
-      "       rvloss_dump refine INDIR OUTDIR [--step S] [--k K] [--float] [--threads T]\n");
+      "                   [--selection votes|consistency] [--rigid-model translation|se2]\n"
+      "       rvloss_dump refine INDIR OUTDIR [the options of compute]\n");
   std::exit(2);
 }
 
@@ -111,6 +113,10 @@ int main(int argc, char** argv) {
           opt.k = std::stoi(argv[++a]);
         else if (f == "--threads" && a + 1 < argc)
           opt.num_threads = std::stoi(argv[++a]);
+        else if (f == "--selection" && a + 1 < argc)
+          opt.selection = rvloss::selection_from_string(argv[++a]);
+        else if (f == "--rigid-model" && a + 1 < argc)
+          opt.rigid_model = rvloss::rigid_model_from_string(argv[++a]);
         else if (f == "--no-bidirectional")
           opt.bidirectional = false;
         else if (f == "--float")
