@@ -88,21 +88,27 @@ if(Python3_FOUND)
 endif()
 
 # Downstream use: find_package() on an install, and add_subdirectory() of the source tree.
+# Each run configures the consumers afresh: a cache left by an older rvloss (say, with
+# RVLOSS_INSTALL=ON cached) would hide the defaults under test.
 set(consumer_dir ${CMAKE_CURRENT_BINARY_DIR}/consumer)
+add_test(NAME consumer_fresh COMMAND ${CMAKE_COMMAND} -E rm -rf ${consumer_dir})
+set_tests_properties(consumer_fresh PROPERTIES FIXTURES_SETUP consumer_fresh)
 add_test(NAME consumer_install
          COMMAND ${CMAKE_COMMAND} --install ${PROJECT_BINARY_DIR} --prefix ${consumer_dir}/prefix)
-set_tests_properties(consumer_install PROPERTIES FIXTURES_SETUP rvloss_installed)
+set_tests_properties(consumer_install PROPERTIES FIXTURES_SETUP rvloss_installed
+                                                 FIXTURES_REQUIRED consumer_fresh)
 add_test(NAME consumer_find_package
          COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${CMAKE_CURRENT_SOURCE_DIR}/consumer
                  ${consumer_dir}/package --build-generator ${CMAKE_GENERATOR}
                  --build-options -DRVLOSS_CONSUME=package -DCMAKE_PREFIX_PATH=${consumer_dir}/prefix
                  --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
-set_tests_properties(consumer_find_package PROPERTIES FIXTURES_REQUIRED rvloss_installed)
+set_tests_properties(consumer_find_package PROPERTIES FIXTURES_REQUIRED "rvloss_installed;consumer_fresh")
 add_test(NAME consumer_add_subdirectory
          COMMAND ${CMAKE_CTEST_COMMAND} --build-and-test ${CMAKE_CURRENT_SOURCE_DIR}/consumer
                  ${consumer_dir}/subdirectory --build-generator ${CMAKE_GENERATOR}
                  --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
                  --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+set_tests_properties(consumer_add_subdirectory PROPERTIES FIXTURES_REQUIRED consumer_fresh)
 # The same consumer (its TU includes rvloss/rvloss.hpp) against each nanoflann header in
 # ../shared/third_party (1.5.4, 1.12.1), through RVLOSS_NANOFLANN_INCLUDE_DIR.
 file(GLOB nanoflann_dirs LIST_DIRECTORIES true "${RVLOSS_SHARED_DIR}/third_party/nanoflann-*")
@@ -114,6 +120,7 @@ foreach(dir IN LISTS nanoflann_dirs)
                    --build-options -DRVLOSS_CONSUME=subdirectory -DRVLOSS_SOURCE_DIR=${PROJECT_SOURCE_DIR}
                                    -DRVLOSS_NANOFLANN_INCLUDE_DIR=${dir}/include
                    --test-command ${CMAKE_CTEST_COMMAND} --output-on-failure)
+  set_tests_properties(consumer_${name} PROPERTIES FIXTURES_REQUIRED consumer_fresh)
 endforeach()
 if(NOT nanoflann_dirs)
   set(msg "no nanoflann headers in ${RVLOSS_SHARED_DIR}/third_party: skipping consumer_nanoflann-*")
