@@ -3,6 +3,7 @@
 
 usage: baseline_numpy.py INPUT_DIR [--repeat 3] [--json OUT]
 """
+
 import os
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -13,7 +14,9 @@ import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "parity"))
+sys.path.insert(
+    0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "parity")
+)
 import reference  # noqa: E402
 
 
@@ -32,8 +35,10 @@ def main():
         t = time.perf_counter()
         reference.compute(*inputs, step=0.01, k=10, bidirectional=True)
         best = min(best, time.perf_counter() - t)
-    print(f"baseline_numpy: N0={L0} N1={L1} seconds_per_call={best:.6f} "
-          f"seconds_per_direction={best / 2:.6f}")
+    print(
+        f"baseline_numpy: N0={L0} N1={L1} seconds_per_call={best:.6f} "
+        f"seconds_per_direction={best / 2:.6f}"
+    )
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"L0": L0, "L1": L1, "seconds": best}, f)

@@ -14,6 +14,7 @@ the speedup of two threads over one and one with rvloss's time per stage (one-sh
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
+
 import argparse
 import json
 import os
@@ -30,8 +31,18 @@ EXTRA = ("ns_per_query", "outside_nn_stages")
 
 def baseline_seconds(indir, repeat):
     out = os.path.join(indir, "baseline.json")
-    subprocess.run([sys.executable, os.path.join(HERE, "baseline_numpy.py"), indir,
-                    "--repeat", str(repeat), "--json", out], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            os.path.join(HERE, "baseline_numpy.py"),
+            indir,
+            "--repeat",
+            str(repeat),
+            "--json",
+            out,
+        ],
+        check=True,
+    )
     with open(out) as f:
         return json.load(f)["seconds"]
 
@@ -39,10 +50,19 @@ def baseline_seconds(indir, repeat):
 def rvloss_seconds(bench, indir, threads, repeat, case="BM_ComputeData"):
     flt = f"{case}/threads:{threads}/real_time$"
     env = dict(os.environ, RVLOSS_BENCH_DATA=indir)
-    res = subprocess.run([bench, f"--benchmark_filter={flt}", "--benchmark_format=json",
-                          f"--benchmark_repetitions={repeat}",
-                          "--benchmark_report_aggregates_only=true"],
-                         check=True, capture_output=True, text=True, env=env)
+    res = subprocess.run(
+        [
+            bench,
+            f"--benchmark_filter={flt}",
+            "--benchmark_format=json",
+            f"--benchmark_repetitions={repeat}",
+            "--benchmark_report_aggregates_only=true",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     # One repetition reports no aggregates: its only run is the median.
     rows = json.loads(res.stdout)["benchmarks"]
     median = [b for b in rows if b.get("aggregate_name") == "median" or repeat < 2]
@@ -57,15 +77,25 @@ def rvloss_seconds(bench, indir, threads, repeat, case="BM_ComputeData"):
 def av2_pair(build, data, indir):
     keep0 = np.load(os.path.join(data, "ground0.npy")) == 0
     keep1 = np.load(os.path.join(data, "ground1.npy")) == 0
-    arrays = {"P0": np.load(os.path.join(data, "pc0.npy"))[keep0],
-              "P1": np.load(os.path.join(data, "pc1.npy"))[keep1],
-              "F0": np.load(os.path.join(data, "estimate0.npy"))[keep0]}
+    arrays = {
+        "P0": np.load(os.path.join(data, "pc0.npy"))[keep0],
+        "P1": np.load(os.path.join(data, "pc1.npy"))[keep1],
+        "F0": np.load(os.path.join(data, "estimate0.npy"))[keep0],
+    }
     for name, value in arrays.items():
         np.save(os.path.join(indir, name + ".npy"), value.astype(np.float64))
     for c in (0, 1):
-        subprocess.run([os.path.join(build, "tests", "hdbscan_dump"),
-                        os.path.join(indir, f"P{c}.npy"), os.path.join(indir, f"c{c}.npy"),
-                        "--preset", "opensceneflow"], check=True, capture_output=True)
+        subprocess.run(
+            [
+                os.path.join(build, "tests", "hdbscan_dump"),
+                os.path.join(indir, f"P{c}.npy"),
+                os.path.join(indir, f"c{c}.npy"),
+                "--preset",
+                "opensceneflow",
+            ],
+            check=True,
+            capture_output=True,
+        )
 
 
 def write_pairs(build, sizes, av2, root=None):
@@ -75,8 +105,11 @@ def write_pairs(build, sizes, av2, root=None):
     pairs = []
     for n in (int(s) for s in sizes.split(",") if s):
         indir = tempfile.mkdtemp(prefix=f"rvloss_cmp_{n}_", dir=root)
-        subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1",
-                        indir], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1", indir],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
         pairs.append((f"synthetic {n}", indir))
     if av2 and os.path.isfile(os.path.join(av2, "pc0.npy")):
         indir = tempfile.mkdtemp(prefix="rvloss_cmp_av2_", dir=root)
@@ -106,17 +139,21 @@ def main():
         w1, _ = rvloss_seconds(bench, indir, 1, args.repeat, "BM_ComputeDataWorkspace")
         w2, _ = rvloss_seconds(bench, indir, 2, args.repeat, "BM_ComputeDataWorkspace")
         rows.append((name, L0, L1, base, t1, t2, w1, w2, s1, s2))
-    print("| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | 15x needs (s) | rvloss, 1 thread (s) | ratio | "
-          "rvloss, 2 threads (s) | ratio | kept Workspace, 1 thread (s) | ratio | "
-          "kept Workspace, 2 threads (s) | ratio |")
+    print(
+        "| pair | L0 | L1 | numpy + cKDTree, 1 thread (s) | 15x needs (s) | rvloss, 1 thread (s) | ratio | "
+        "rvloss, 2 threads (s) | ratio | kept Workspace, 1 thread (s) | ratio | "
+        "kept Workspace, 2 threads (s) | ratio |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
-        print(f"| {name} | {L0} | {L1} | {base:.3f} | {base / 15:.4f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
-              f"{base / t2:.1f}x | {w1:.4f} | {base / w1:.1f}x | {w2:.4f} | {base / w2:.1f}x |")
+        print(
+            f"| {name} | {L0} | {L1} | {base:.3f} | {base / 15:.4f} | {t1:.4f} | {base / t1:.1f}x | {t2:.4f} | "
+            f"{base / t2:.1f}x | {w1:.4f} | {base / w1:.1f}x | {w2:.4f} | {base / w2:.1f}x |"
+        )
     print()
     print("| pair | 2 threads vs 1, one-shot | 2 threads vs 1, kept Workspace |")
     print("|---|---:|---:|")
-    for name, L0, L1, base, t1, t2, w1, w2, _, _ in rows:
+    for name, _, _, _, t1, t2, w1, w2, _, _ in rows:
         print(f"| {name} | {t1 / t2:.2f}x | {w1 / w2:.2f}x |")
     print()
     print("rvloss per stage (ms per call, medians of the same runs):")
@@ -125,8 +162,11 @@ def main():
     print("|---|---:|" + "---:|" * (len(STAGES) + 2))
     for name, *_, s1, s2 in rows:
         for t, st in ((1, s1), (2, s2)):
-            print(f"| {name} | {t} | " + " | ".join(f"{st[k]:.1f}" for k in STAGES) +
-                  f" | {st['ns_per_query']:.0f} | {100 * st['outside_nn_stages']:.0f}% |")
+            print(
+                f"| {name} | {t} | "
+                + " | ".join(f"{st[k]:.1f}" for k in STAGES)
+                + f" | {st['ns_per_query']:.0f} | {100 * st['outside_nn_stages']:.0f}% |"
+            )
 
 
 if __name__ == "__main__":

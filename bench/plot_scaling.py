@@ -13,6 +13,7 @@ values that climb above 1.00 mean cost grows faster than n log n. --no-baseline 
 usage: plot_scaling.py --build BUILD_DIR [--sizes 10000,20000,40000,80000,160000] [--repeat 3]
                        [--out docs/scaling.png] [--json OUT] [--no-baseline]
 """
+
 import argparse
 import importlib.util
 import json
@@ -34,15 +35,26 @@ TITLE = "compute() time against points (synthetic scenes)"
 def measure(build, n, repeat, baseline):
     bench = os.path.join(build, "bench", "rvloss_bench")
     with tempfile.TemporaryDirectory(prefix=f"rvloss_scaling_{n}_") as indir:
-        subprocess.run([os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1",
-                        indir], check=True, capture_output=True)
+        subprocess.run(
+            [os.path.join(build, "tests", "rvloss_dump"), "scene", str(n), "1", indir],
+            check=True,
+            capture_output=True,
+        )
         L0 = len(np.load(os.path.join(indir, "P0.npy")))
         L1 = len(np.load(os.path.join(indir, "P1.npy")))
         base = compare_baseline.baseline_seconds(indir, repeat) if baseline else None
         t1, s1 = compare_baseline.rvloss_seconds(bench, indir, 1, repeat)
         t2, s2 = compare_baseline.rvloss_seconds(bench, indir, 2, repeat)
-    return {"size": n, "L0": L0, "L1": L1, "numpy": base, "rvloss_1": t1, "rvloss_2": t2,
-            "stages_1": s1, "stages_2": s2}
+    return {
+        "size": n,
+        "L0": L0,
+        "L1": L1,
+        "numpy": base,
+        "rvloss_1": t1,
+        "rvloss_2": t2,
+        "stages_1": s1,
+        "stages_2": s2,
+    }
 
 
 def nlogn(n):
@@ -51,9 +63,11 @@ def nlogn(n):
 
 def print_table(rows):
     per0 = rows[0]["rvloss_1"] / nlogn(rows[0]["L0"])
-    print("| n (L0) | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
-          "rvloss, 2 threads (s) | ratio | speedup 2 vs 1 threads | "
-          "1 thread, ns / (n log2 n) | relative to first row | 1 thread, ns per NN search |")
+    print(
+        "| n (L0) | numpy + cKDTree, 1 thread (s) | rvloss, 1 thread (s) | ratio | "
+        "rvloss, 2 threads (s) | ratio | speedup 2 vs 1 threads | "
+        "1 thread, ns / (n log2 n) | relative to first row | 1 thread, ns per NN search |"
+    )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         base, t1, t2 = r["numpy"], r["rvloss_1"], r["rvloss_2"]
@@ -62,12 +76,15 @@ def print_table(rows):
             b, q1, q2 = "-", "-", "-"
         else:
             b, q1, q2 = f"{base:.3f}", f"{base / t1:.1f}x", f"{base / t2:.1f}x"
-        print(f"| {r['L0']} | {b} | {t1:.4f} | {q1} | {t2:.4f} | {q2} | {t1 / t2:.2f}x | "
-              f"{per * 1e9:.2f} | {per / per0:.2f} | {r['stages_1']['ns_per_query']:.0f} |")
+        print(
+            f"| {r['L0']} | {b} | {t1:.4f} | {q1} | {t2:.4f} | {q2} | {t1 / t2:.2f}x | "
+            f"{per * 1e9:.2f} | {per / per0:.2f} | {r['stages_1']['ns_per_query']:.0f} |"
+        )
 
 
 def plot(rows, out):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -109,8 +126,10 @@ def main():
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
     if importlib.util.find_spec("matplotlib") is None:
-        print("matplotlib is missing: install it with `python3 -m pip install matplotlib`",
-              file=sys.stderr)
+        print(
+            "matplotlib is missing: install it with `python3 -m pip install matplotlib`",
+            file=sys.stderr,
+        )
         sys.exit(2)
     plot(rows, args.out)
     print(f"wrote {args.out}")

@@ -70,14 +70,10 @@ def identical(a, b):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument(
-        "--base", required=True, help="build folder of the reference (tests/)"
-    )
+    ap.add_argument("--base", required=True, help="build folder of the reference (tests/)")
     ap.add_argument("--new", required=True, help="build folder under test (tests/)")
     ap.add_argument("--sizes", default="40000")
-    ap.add_argument(
-        "--av2", default=None, help="folder laid out like shared/data/av2-demo"
-    )
+    ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--threads", default="1,2")
     args = ap.parse_args()

@@ -59,9 +59,10 @@ def ensure_packages():
 
 ensure_packages()
 
-import numpy as np  # noqa: E402
 import hdbscan  # noqa: E402
+import numpy as np  # noqa: E402
 from sklearn.metrics import adjusted_rand_score  # noqa: E402
+
 
 def package_version(name):
     try:
@@ -101,11 +102,16 @@ def references(params):
 
 def driver_args(params):
     args = [
-        "--min-cluster-size", str(params.get("min_cluster_size", 5)),
-        "--min-samples", str(params.get("min_samples") or 0),
-        "--epsilon", repr(float(params.get("cluster_selection_epsilon", 0.0))),
-        "--alpha", repr(float(params.get("alpha", 1.0))),
-        "--method", params.get("cluster_selection_method", "eom"),
+        "--min-cluster-size",
+        str(params.get("min_cluster_size", 5)),
+        "--min-samples",
+        str(params.get("min_samples") or 0),
+        "--epsilon",
+        repr(float(params.get("cluster_selection_epsilon", 0.0))),
+        "--alpha",
+        repr(float(params.get("alpha", 1.0))),
+        "--method",
+        params.get("cluster_selection_method", "eom"),
     ]
     if params.get("allow_single_cluster", False):
         args.append("--allow-single-cluster")
@@ -180,8 +186,11 @@ def main():
     parser.add_argument("--driver", required=True, help="path of the built hdbscan_dump")
     parser.add_argument("--repeat", type=int, default=3, help="timing runs (best is kept)")
     parser.add_argument("--no-timing", action="store_true", help="skip the timing comparison")
-    parser.add_argument("--self-test-divergence", action="store_true",
-                        help="corrupt the C++ labels before comparing (the script must fail)")
+    parser.add_argument(
+        "--self-test-divergence",
+        action="store_true",
+        help="corrupt the C++ labels before comparing (the script must fail)",
+    )
     args = parser.parse_args()
     driver = os.path.abspath(args.driver)
     if not os.access(driver, os.X_OK):
@@ -203,13 +212,25 @@ def main():
         print(f"SKIP av2-demo cases: {AV2} not found")
     clouds = synthetic_clouds()
     for name, X in clouds.items():
-        cases.append((f"synthetic {name} ({len(X)} pts), min_cluster_size 20", X,
-                      dict(min_cluster_size=20)))
-        cases.append((f"synthetic {name} ({len(X)} pts), min_cluster_size 20, leaf", X,
-                      dict(min_cluster_size=20, cluster_selection_method="leaf")))
+        cases.append(
+            (f"synthetic {name} ({len(X)} pts), min_cluster_size 20", X, dict(min_cluster_size=20))
+        )
+        cases.append(
+            (
+                f"synthetic {name} ({len(X)} pts), min_cluster_size 20, leaf",
+                X,
+                dict(min_cluster_size=20, cluster_selection_method="leaf"),
+            )
+        )
     small = clouds["blobs"][::3]
-    cases.append((f"synthetic blobs/3 ({len(small)} pts), min_cluster_size 20, alpha 1.1 "
-                  "(python prims_kdtree)", small, dict(min_cluster_size=20, alpha=1.1)))
+    cases.append(
+        (
+            f"synthetic blobs/3 ({len(small)} pts), min_cluster_size 20, alpha 1.1 "
+            "(python prims_kdtree)",
+            small,
+            dict(min_cluster_size=20, alpha=1.1),
+        )
+    )
 
     failures = 0
     rng = np.random.default_rng(7)
@@ -227,8 +248,10 @@ def main():
                 ari = adjusted_rand_score(ref, got)
                 k_ref = num_clusters(ref)
                 ok = ok and ari >= 0.99 and abs(k_ref - k_got) <= 0.01 * k_ref
-                parts.append(f"vs {algorithm}: ARI {ari:.5f}, clusters {k_ref}/{k_got}, "
-                             f"noise {int((ref < 0).sum())}/{int((got < 0).sum())}")
+                parts.append(
+                    f"vs {algorithm}: ARI {ari:.5f}, clusters {k_ref}/{k_got}, "
+                    f"noise {int((ref < 0).sum())}/{int((got < 0).sum())}"
+                )
             failures += not ok
             print(f"{'PASS' if ok else 'FAIL'} {name}: " + "; ".join(parts) + " (python/c++)")
 
@@ -239,12 +262,14 @@ def main():
                     boruvka = python_hdbscan(X, params, "boruvka_kdtree")
                     prims = python_hdbscan(X, params, "prims_kdtree")
                     got, _ = cpp_hdbscan(driver, X, params, tmp)
-                    print(f"INFO synthetic {name}, library defaults, {method}: ARI c++/boruvka "
-                          f"{adjusted_rand_score(boruvka, got):.4f}, c++/prims "
-                          f"{adjusted_rand_score(prims, got):.4f}, python boruvka/prims "
-                          f"{adjusted_rand_score(boruvka, prims):.4f}; clusters boruvka "
-                          f"{num_clusters(boruvka)} prims {num_clusters(prims)} c++ "
-                          f"{num_clusters(got)} (not gated)")
+                    print(
+                        f"INFO synthetic {name}, library defaults, {method}: ARI c++/boruvka "
+                        f"{adjusted_rand_score(boruvka, got):.4f}, c++/prims "
+                        f"{adjusted_rand_score(prims, got):.4f}, python boruvka/prims "
+                        f"{adjusted_rand_score(boruvka, prims):.4f}; clusters boruvka "
+                        f"{num_clusters(boruvka)} prims {num_clusters(prims)} c++ "
+                        f"{num_clusters(got)} (not gated)"
+                    )
 
         if sweeps and not args.no_timing:
             X = sweeps[0]
@@ -257,11 +282,13 @@ def main():
                     best[algorithm] = min(best[algorithm], time.perf_counter() - t0)
             _, best_cpp = cpp_hdbscan(driver, X, osf, tmp, threads=1, repeat=args.repeat)
             fastest = min(best.values())
-            print(f"TIME av2 sweep 0 non-ground ({len(X)} pts), opensceneflow: python "
-                  f"boruvka_kdtree exact 1 job {best['boruvka_kdtree']:.3f} s (best of "
-                  f"{args.repeat}), prims_kdtree {best['prims_kdtree']:.3f} s (1 run); "
-                  f"c++ 1 thread {best_cpp:.3f} s (best of {args.repeat}); speedup over the "
-                  f"fastest python setting {fastest / best_cpp:.2f}x")
+            print(
+                f"TIME av2 sweep 0 non-ground ({len(X)} pts), opensceneflow: python "
+                f"boruvka_kdtree exact 1 job {best['boruvka_kdtree']:.3f} s (best of "
+                f"{args.repeat}), prims_kdtree {best['prims_kdtree']:.3f} s (1 run); "
+                f"c++ 1 thread {best_cpp:.3f} s (best of {args.repeat}); speedup over the "
+                f"fastest python setting {fastest / best_cpp:.2f}x"
+            )
     print(f"{len(cases) - failures}/{len(cases)} cases passed")
     return 1 if failures else 0
 

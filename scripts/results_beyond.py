@@ -55,9 +55,7 @@ def turning_epe(run, frames, t):
         moving = np.linalg.norm(gt, axis=1) >= 0.05
         turn.append(e[mask])
         straight.append(e[moving & ~mask])
-    mean = lambda parts: (
-        float(np.concatenate(parts).mean()) if sum(map(len, parts)) else math.nan
-    )
+    mean = lambda parts: float(np.concatenate(parts).mean()) if sum(map(len, parts)) else math.nan
     return mean(turn), mean(straight)
 
 
@@ -68,11 +66,7 @@ def effect_line(R, what, base, other):
         a, b = R.nanget(base, "rigid", *keys), R.nanget(other, "rigid", *keys)
         if math.isnan(a) or math.isnan(b):
             continue
-        unit = (
-            (lambda v: f"{v:.4f}")
-            if name == "dynamic mean"
-            else (lambda v: f"{100 * v:.3f} cm")
-        )
+        unit = (lambda v: f"{v:.4f}") if name == "dynamic mean" else (lambda v: f"{100 * v:.3f} cm")
         s = f"{name} {unit(a)} -> {unit(b)}"
         if b < a - 1e-12:
             better.append(s)
@@ -149,16 +143,12 @@ def beyond_section(R, run, build, real, scenes, turning):
                     js["turning_epe"], js["straight_epe"] = te, se
                     row += f" {R.cm(te)} | {R.cm(se)} |"
                 lines.append(row)
-                free.append(
-                    f"{cname} {R.cm(R.nanget(js, 'free', 'three_way', 'mean'))}"
-                )
+                free.append(f"{cname} {R.cm(R.nanget(js, 'free', 'three_way', 'mean'))}")
             lines += ["", "Free-form three-way mean (cm): " + "; ".join(free) + ".", ""]
             base = results[(data, flow, COMBOS[0][0])]
             effects.append(f"- {data}, {gname[flow]}:")
             for cname, _ in COMBOS[1:]:
-                effects.append(
-                    effect_line(R, cname, base, results[(data, flow, cname)])
-                )
+                effects.append(effect_line(R, cname, base, results[(data, flow, cname)]))
 
     # Claims.
     for flow in ["estimate0", "zero", "half"]:
@@ -167,12 +157,8 @@ def beyond_section(R, run, build, real, scenes, turning):
             results[("av2-demo", flow, COMBOS[0][0])],
             results[("av2-demo", flow, COMBOS[1][0])],
         )
-        fd0, fd1 = (
-            R.nanget(x, "rigid", "three_way", "foreground_dynamic") for x in (a, b)
-        )
-        bs0, bs1 = (
-            R.nanget(x, "rigid", "three_way", "background_static") for x in (a, b)
-        )
+        fd0, fd1 = (R.nanget(x, "rigid", "three_way", "foreground_dynamic") for x in (a, b))
+        bs0, bs1 = (R.nanget(x, "rigid", "three_way", "background_static") for x in (a, b))
         sign = lambda u, v: (v > u) - (v < u)
         ok = sign(fd0, fd1) == sign(pfd, cfd) and sign(bs0, bs1) == sign(pbs, cbs)
         claims.append(
@@ -195,9 +181,7 @@ def beyond_section(R, run, build, real, scenes, turning):
                 (
                     "synthetic turning",
                     flow,
-                    "consistency, translation"
-                    if cname.startswith("consistency")
-                    else COMBOS[0][0],
+                    "consistency, translation" if cname.startswith("consistency") else COMBOS[0][0],
                 )
             ]
             se = results[("synthetic turning", flow, cname)]
@@ -205,32 +189,22 @@ def beyond_section(R, run, build, real, scenes, turning):
             claims.append(
                 f"- Issue 17: se2 lowers the rigid-flow EPE on turning objects. Synthetic turning, "
                 f"{gname[flow]}, {cname} against its translation: turning EPE {R.cm(t0)} -> "
-                f"{R.cm(t1)} cm: "
-                + ("**agrees**" if t1 < t0 else "**does not agree**")
-                + "."
+                f"{R.cm(t1)} cm: " + ("**agrees**" if t1 < t0 else "**does not agree**") + "."
             )
     for flow in ["zero", "half"]:
         for cname in (COMBOS[2][0], COMBOS[3][0]):
             ref_name = (
-                "consistency, translation"
-                if cname.startswith("consistency")
-                else COMBOS[0][0]
+                "consistency, translation" if cname.startswith("consistency") else COMBOS[0][0]
             )
             ref, se = (results[("synthetic", flow, n)] for n in (ref_name, cname))
-            a = rigid_rows(
-                run.work / tag("beyond", "synthetic", flow, ref_name), scenes
-            )
+            a = rigid_rows(run.work / tag("beyond", "synthetic", flow, ref_name), scenes)
             b = rigid_rows(run.work / tag("beyond", "synthetic", flow, cname), scenes)
             changed = total = alone = 0
             for i, (f, x, y) in enumerate(zip(scenes, a, b)):
                 turning_pts = np.load(f / "turning0.npy").astype(bool)
-                labels = np.load(
-                    labelled_copy(run, build, f, flow, f"scene{i}") / "labels0.npy"
-                )
+                labels = np.load(labelled_copy(run, build, f, flow, f"scene{i}") / "labels0.npy")
                 # Clusters (HDBSCAN) that hold a point of a turning vehicle.
-                with_turn = np.isin(
-                    labels, np.unique(labels[turning_pts & (labels >= 0)])
-                )
+                with_turn = np.isin(labels, np.unique(labels[turning_pts & (labels >= 0)]))
                 diff = np.any(x != y, axis=1) & ~turning_pts
                 changed += int(np.count_nonzero(diff))
                 alone += int(np.count_nonzero(diff & ~with_turn))
@@ -299,10 +273,7 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
     frame set per invocation (one Workspace across them, clusters given), `rounds` rounds in
     rotating order, best of the rounds; 1 and 2 threads."""
     av2 = labelled_copy(run, build, real, "estimate0", "av2")
-    turn = [
-        labelled_copy(run, build, f, "half", f"turning{i}")
-        for i, f in enumerate(turning)
-    ]
+    turn = [labelled_copy(run, build, f, "half", f"turning{i}") for i, f in enumerate(turning)]
     sets = [
         ("av2-demo (estimate0)", [av2] * copies, "estimate0"),
         ("synthetic turning (half-trained-like)", turn * max(1, copies // 2), "half"),
@@ -353,16 +324,11 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
                     for f in frames:
                         cmd += ["--dir", str(f)]
                     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                    out = subprocess.run(
-                        cmd, check=True, capture_output=True, text=True
-                    ).stdout
+                    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
                     after = resource.getrusage(resource.RUSAGE_CHILDREN)
                     cpu[cname] = min(
                         cpu[cname],
-                        after.ru_utime
-                        + after.ru_stime
-                        - before.ru_utime
-                        - before.ru_stime,
+                        after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime,
                     )
                     sec = float(re.search(r"refine ([0-9.]+) \(", out).group(1))
                     fit = float(re.search(r"se2 ([0-9.]+)\)", out).group(1))
@@ -429,14 +395,10 @@ def why_static_section(R, run, build, real, js_votes, js_cons):
     zero = next((c for c in cands if c["bin"] == [0, 0]), None)
     top = big["stage2_top"][0]
     zero_total = zero["bin_total_votes"] if zero is not None else None
-    contributors = [
-        (cands[j]["bin"], n) for j, n in enumerate(top["by_candidate"]) if n > 0
-    ]
+    contributors = [(cands[j]["bin"], n) for j, n in enumerate(top["by_candidate"]) if n > 0]
     strong = [(b, n) for b, n in contributors if n >= 0.05 * top["votes"]]
     along = [c for c in cands if c["bin"] != [0, 0] and abs(c["bin"][1]) <= 1]
-    best_single = (
-        max(cands[1:], key=lambda c: c["own_bin_votes"]) if len(cands) > 1 else None
-    )
+    best_single = max(cands[1:], key=lambda c: c["own_bin_votes"]) if len(cands) > 1 else None
     in_big = bs & (labels == big["label"])
     share = err_v[in_big].sum() / err_v[bs].sum()
     others = [c for c in statics[1:] if c["votes_selects"] != [0, 0]]
@@ -490,11 +452,7 @@ def why_static_section(R, run, build, real, js_votes, js_cons):
         "",
         f"Stage-2 histogram: bin {cmb(top['bin'])} cm collects {top['votes']} of the "
         f"{big['size'] * len(cands)} votes"
-        + (
-            f", bin (0, 0) {zero_total}"
-            if zero_total is not None
-            else "; (0, 0) is no candidate"
-        )
+        + (f", bin (0, 0) {zero_total}" if zero_total is not None else "; (0, 0) is no candidate")
         + ".",
         "",
     ]
@@ -530,11 +488,7 @@ def why_static_section(R, run, build, real, js_votes, js_cons):
         lines.append(
             "- Issue 17's reading, candidate crowding: the winning bin "
             f"{cmb(top['bin'])} cm is "
-            + (
-                "a candidate"
-                if top["bin"] in [c["bin"] for c in cands]
-                else "no candidate"
-            )
+            + ("a candidate" if top["bin"] in [c["bin"] for c in cands] else "no candidate")
             + f"; it collects votes from {len(strong)} candidates with at least 5% of its votes "
             f"each ({', '.join(f'{cmb(b)}: {n}' for b, n in strong)}), "
             f"{top['votes'] / max(1, zero_total or 1):.1f} times the votes of bin (0, 0): "

@@ -93,6 +93,26 @@ def test_grad_equals_compute_grad(bidirectional, weights):
     assert loss.item() == pytest.approx(expect.item(), rel=1e-15)
 
 
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {"selection": "consistency"},
+        {"rigid_model": "se2"},
+        {"selection": "consistency", "rigid_model": "se2", "yaw_step": 0.01},
+    ],
+)
+def test_variants_reach_the_core(variant):
+    """The opt-in selection and rigid model give the core's pseudo labels and gradient."""
+    pair = torch_pair(1500, 1)
+    loss, aux, g = grad_of(*pair, **variant)
+    r = core(*pair, **variant)
+    assert np.array_equal(g.numpy(), r.grad)
+    assert np.array_equal(aux["pseudo_labels"].rigid0.numpy(), r.rigid0)
+    assert np.array_equal(aux["pseudo_labels"].rigid1.numpy(), r.rigid1)
+    module_loss, _ = rt.RVLoss(**variant)(*pair)
+    assert module_loss.item() == loss.item()
+
+
 def test_grad_equals_compute_grad_float32():
     pair = torch_pair(1200, 2, dtype=torch.float32)
     loss, aux, g = grad_of(*pair)
@@ -245,7 +265,7 @@ def test_batch_is_the_mean_of_single_calls():
         assert aux[name].item() == pytest.approx(
             np.mean([s[1][name].item() for s in singles]), rel=1e-14
         )
-    for f, (_, a, g) in zip(flows, singles):
+    for f, (_, _, g) in zip(flows, singles):
         assert torch.max(torch.abs(f.grad - g / 3)).item() <= 1e-15 * torch.max(torch.abs(g)).item()
     for pl, (_, a, _) in zip(aux["pseudo_labels"], singles):
         for x, y in zip(pl, a["pseudo_labels"]):
@@ -441,6 +461,11 @@ ERRORS = [
     ({"free_weight": float("inf")}, ValueError, "free_weight"),
     ({"num_threads": -1}, ValueError, "num_threads"),
     ({"num_threads": True}, TypeError, "num_threads"),
+    ({"selection": "crowd"}, ValueError, "selection"),
+    ({"selection": 1}, TypeError, "selection"),
+    ({"rigid_model": "se3"}, ValueError, "rigid_model"),
+    ({"yaw_step": 0.0}, ValueError, "yaw_step"),
+    ({"se2_iterations": 0}, ValueError, "se2_iterations"),
 ]
 
 

@@ -18,7 +18,6 @@ import contextlib
 import io
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -36,53 +35,89 @@ def import_official():
     try:
         from bucketed_scene_flow_eval.datasets.argoverse2.argoverse_scene_flow import CATEGORY_MAP
         from bucketed_scene_flow_eval.datasets.argoverse2.av2_metacategories import (
-            BUCKETED_METACATAGORIES, THREEWAY_EPE_METACATAGORIES)
+            BUCKETED_METACATAGORIES,
+            THREEWAY_EPE_METACATAGORIES,
+        )
         from bucketed_scene_flow_eval.datastructures import (
-            SE3, EgoLidarFlow, PointCloud, PoseInfo, RGBFrameLookup, SupervisedPointCloudFrame,
-            TimeSyncedSceneFlowFrame)
+            SE3,
+            EgoLidarFlow,
+            PointCloud,
+            PoseInfo,
+            RGBFrameLookup,
+            SupervisedPointCloudFrame,
+            TimeSyncedSceneFlowFrame,
+        )
         from bucketed_scene_flow_eval.eval import BucketedEPEEvaluator, ThreeWayEPEEvaluator
     except Exception as e:  # ImportError, or a missing shared library of a dependency
         return None, f"{type(e).__name__}: {e}"
-    return dict(CATEGORY_MAP=CATEGORY_MAP, BUCKETED=BUCKETED_METACATAGORIES,
-                THREEWAY=THREEWAY_EPE_METACATAGORIES, SE3=SE3, EgoLidarFlow=EgoLidarFlow,
-                PointCloud=PointCloud, PoseInfo=PoseInfo, RGBFrameLookup=RGBFrameLookup,
-                SupervisedPointCloudFrame=SupervisedPointCloudFrame,
-                TimeSyncedSceneFlowFrame=TimeSyncedSceneFlowFrame,
-                BucketedEPEEvaluator=BucketedEPEEvaluator,
-                ThreeWayEPEEvaluator=ThreeWayEPEEvaluator), None
+    return dict(
+        CATEGORY_MAP=CATEGORY_MAP,
+        BUCKETED=BUCKETED_METACATAGORIES,
+        THREEWAY=THREEWAY_EPE_METACATAGORIES,
+        SE3=SE3,
+        EgoLidarFlow=EgoLidarFlow,
+        PointCloud=PointCloud,
+        PoseInfo=PoseInfo,
+        RGBFrameLookup=RGBFrameLookup,
+        SupervisedPointCloudFrame=SupervisedPointCloudFrame,
+        TimeSyncedSceneFlowFrame=TimeSyncedSceneFlowFrame,
+        BucketedEPEEvaluator=BucketedEPEEvaluator,
+        ThreeWayEPEEvaluator=ThreeWayEPEEvaluator,
+    ), None
 
 
 def official_metrics(o, frames, out_dir):
     """Runs both official evaluators through their public eval() on `frames` (list of dicts
     pc, pred, gt, classes, valid) and returns the report in rvloss's JSON layout."""
-    bucketed = o["BucketedEPEEvaluator"](class_id_to_name=o["CATEGORY_MAP"],
-                                         meta_class_lookup=o["BUCKETED"],
-                                         output_path=Path(out_dir) / "bucketed")
-    threeway = o["ThreeWayEPEEvaluator"](class_id_to_name=o["CATEGORY_MAP"],
-                                         meta_class_lookup=o["THREEWAY"],
-                                         output_path=Path(out_dir) / "threeway")
+    bucketed = o["BucketedEPEEvaluator"](
+        class_id_to_name=o["CATEGORY_MAP"],
+        meta_class_lookup=o["BUCKETED"],
+        output_path=Path(out_dir) / "bucketed",
+    )
+    threeway = o["ThreeWayEPEEvaluator"](
+        class_id_to_name=o["CATEGORY_MAP"],
+        meta_class_lookup=o["THREEWAY"],
+        output_path=Path(out_dir) / "threeway",
+    )
     identity = o["PoseInfo"](o["SE3"].identity(), o["SE3"].identity())
     for i, f in enumerate(frames):
-        pc = o["SupervisedPointCloudFrame"](full_pc=o["PointCloud"](f["pc"]), pose=identity,
-                                            mask=f["valid"],
-                                            full_pc_classes=f["classes"].astype(np.int8))
+        pc = o["SupervisedPointCloudFrame"](
+            full_pc=o["PointCloud"](f["pc"]),
+            pose=identity,
+            mask=f["valid"],
+            full_pc_classes=f["classes"].astype(np.int8),
+        )
         gt = o["TimeSyncedSceneFlowFrame"](
-            pc=pc, auxillary_pc=None, rgbs=o["RGBFrameLookup"].empty(), log_id="parity",
-            log_idx=i, log_timestamp=i,
-            flow=o["EgoLidarFlow"](full_flow=f["gt"], mask=f["valid"]))
+            pc=pc,
+            auxillary_pc=None,
+            rgbs=o["RGBFrameLookup"].empty(),
+            log_id="parity",
+            log_idx=i,
+            log_timestamp=i,
+            flow=o["EgoLidarFlow"](full_flow=f["gt"], mask=f["valid"]),
+        )
         for ev in (bucketed, threeway):
             ev.eval(o["EgoLidarFlow"](full_flow=f["pred"], mask=f["valid"].copy()), gt)
     b = bucketed.compute_results()
     t = threeway.compute_results()
     fd, fs, bs = t["FOREGROUND"][1], t["FOREGROUND"][0], t["BACKGROUND"][0]
     with np.errstate(all="ignore"):
-        mean_dynamic = float(np.nanmean([b[c][1] for c in CLASSES])) if any(
-            not math.isnan(b[c][1]) for c in CLASSES) else math.nan
+        mean_dynamic = (
+            float(np.nanmean([b[c][1] for c in CLASSES]))
+            if any(not math.isnan(b[c][1]) for c in CLASSES)
+            else math.nan
+        )
     return {
-        "three_way": {"foreground_dynamic": fd, "foreground_static": fs,
-                      "background_static": bs, "mean": (fd + fs + bs) / 3},
-        "bucketed": {**{c: {"static": b[c][0], "dynamic": b[c][1]} for c in CLASSES},
-                     "mean_dynamic": mean_dynamic},
+        "three_way": {
+            "foreground_dynamic": fd,
+            "foreground_static": fs,
+            "background_static": bs,
+            "mean": (fd + fs + bs) / 3,
+        },
+        "bucketed": {
+            **{c: {"static": b[c][0], "dynamic": b[c][1]} for c in CLASSES},
+            "mean_dynamic": mean_dynamic,
+        },
     }
 
 
@@ -107,11 +142,13 @@ def write_frame(d, f):
 
 def frame(pc, pred, gt, classes, valid=None):
     n = len(pc)
-    return dict(pc=np.asarray(pc, np.float32).reshape(n, 3),
-                pred=np.asarray(pred, np.float32).reshape(n, 3),
-                gt=np.asarray(gt, np.float32).reshape(n, 3),
-                classes=np.asarray(classes, np.int32).reshape(n),
-                valid=np.ones(n, bool) if valid is None else np.asarray(valid, bool))
+    return dict(
+        pc=np.asarray(pc, np.float32).reshape(n, 3),
+        pred=np.asarray(pred, np.float32).reshape(n, 3),
+        gt=np.asarray(gt, np.float32).reshape(n, 3),
+        classes=np.asarray(classes, np.int32).reshape(n),
+        valid=np.ones(n, bool) if valid is None else np.asarray(valid, bool),
+    )
 
 
 def random_frame(rng, n, speed_max=3.0, classes=None):
@@ -135,13 +172,18 @@ def cases(shared, rng):
         ground = np.load(demo / "ground0.npy").astype(bool)
         out.append(("av2-demo estimate0, all points", [frame(pc, est, gt, cls)]))
         out.append(("av2-demo estimate0, non-ground", [frame(pc, est, gt, cls, ~ground)]))
-        out.append(("av2-demo zero flow, non-ground",
-                    [frame(pc, np.zeros_like(gt), gt, cls, ~ground)]))
+        out.append(
+            ("av2-demo zero flow, non-ground", [frame(pc, np.zeros_like(gt), gt, cls, ~ground)])
+        )
     else:
         print(f"metrics_parity: {demo} not found, av2-demo cases left out")
     out.append(("random 2000 points", [random_frame(rng, 2000)]))
-    out.append(("random 3 frames (accumulation)",
-                [random_frame(rng, 500), random_frame(rng, 1500, 1.0), random_frame(rng, 50)]))
+    out.append(
+        (
+            "random 3 frames (accumulation)",
+            [random_frame(rng, 500), random_frame(rng, 1500, 1.0), random_frame(rng, 50)],
+        )
+    )
     # Only cars and background, speeds in a narrow band: most buckets and classes empty.
     f = random_frame(rng, 300, classes=[18, -1])
     f["gt"][:, :] = 0
@@ -161,8 +203,12 @@ def cases(shared, rng):
                 gts.append([s, 0, 0])
                 cls.append(c)
     pts, gts = np.array(pts, np.float32), np.array(gts, np.float32)
-    out.append(("radius and speed-bucket edges",
-                [frame(pts, gts + rng.normal(scale=0.03, size=gts.shape), gts, cls)]))
+    out.append(
+        (
+            "radius and speed-bucket edges",
+            [frame(pts, gts + rng.normal(scale=0.03, size=gts.shape), gts, cls)],
+        )
+    )
     return out
 
 
@@ -175,10 +221,12 @@ def main():
 
     official, why = import_official()
     if official is None:
-        print("SKIP: the official package bucketed_scene_flow_eval cannot be imported "
-              f"({why}). Its eval module imports bucketed_scene_flow_eval.datastructures, which "
-              "imports open3d and cv2; install them with RVLOSS_SETUP_OFFICIAL_EVAL=1 "
-              "scripts/setup.sh (see docs/metrics.md).")
+        print(
+            "SKIP: the official package bucketed_scene_flow_eval cannot be imported "
+            f"({why}). Its eval module imports bucketed_scene_flow_eval.datastructures, which "
+            "imports open3d and cv2; install them with RVLOSS_SETUP_OFFICIAL_EVAL=1 "
+            "scripts/setup.sh (see docs/metrics.md)."
+        )
         return SKIP
 
     work = Path(args.work or tempfile.mkdtemp(prefix="metrics_parity_"))
@@ -208,14 +256,18 @@ def main():
             if abs(v - r) > TOL:
                 bad.append(f"{k}: rvloss {v:.8f} official {r:.8f}")
         status = "ok" if not bad else "FAIL"
-        print(f"[{status}] {name}: mean_dynamic rvloss {ours['bucketed.mean_dynamic']:.6f} "
-              f"official {ref['bucketed.mean_dynamic']:.6f}, three-way mean "
-              f"{ours['three_way.mean']:.6f} / {ref['three_way.mean']:.6f}")
+        print(
+            f"[{status}] {name}: mean_dynamic rvloss {ours['bucketed.mean_dynamic']:.6f} "
+            f"official {ref['bucketed.mean_dynamic']:.6f}, three-way mean "
+            f"{ours['three_way.mean']:.6f} / {ref['three_way.mean']:.6f}"
+        )
         for b in bad:
             print("    " + b)
         failures += bool(bad)
-    print(f"metrics_parity: {failures} failing case(s); largest difference {worst:.2e} "
-          f"(tolerance {TOL})")
+    print(
+        f"metrics_parity: {failures} failing case(s); largest difference {worst:.2e} "
+        f"(tolerance {TOL})"
+    )
     return 1 if failures else 0
 
 

@@ -25,8 +25,12 @@ def images():
     rng = random.Random(7)
     yield "1x1", 1, 1, bytes([10, 20, 30])
     yield "noise 64x48", 64, 48, bytes(rng.randrange(256) for _ in range(64 * 48 * 3))
-    yield "4-colour noise 300x200", 300, 200, bytes(
-        rng.choice((0, 16, 128, 255)) for _ in range(300 * 200 * 3))
+    yield (
+        "4-colour noise 300x200",
+        300,
+        200,
+        bytes(rng.choice((0, 16, 128, 255)) for _ in range(300 * 200 * 3)),
+    )
     yield "flat 500x400", 500, 400, bytes([16, 16, 16]) * (500 * 400)
     grad = bytearray()
     for y in range(256):
@@ -47,9 +51,9 @@ def decode(png):
         raise ValueError("bad signature")
     at, chunks = 8, []
     while at < len(png):
-        (length,) = struct.unpack(">I", png[at:at + 4])
-        kind, data = png[at + 4:at + 8], png[at + 8:at + 8 + length]
-        (crc,) = struct.unpack(">I", png[at + 8 + length:at + 12 + length])
+        (length,) = struct.unpack(">I", png[at : at + 4])
+        kind, data = png[at + 4 : at + 8], png[at + 8 : at + 8 + length]
+        (crc,) = struct.unpack(">I", png[at + 8 + length : at + 12 + length])
         if crc != zlib.crc32(kind + data):
             raise ValueError("CRC mismatch in %r" % kind)
         chunks.append((kind, data))
@@ -73,7 +77,7 @@ def decode(png):
     for y in range(h):
         if raw[y * (row + 1)] != 0:
             raise ValueError("row %d uses filter %d" % (y, raw[y * (row + 1)]))
-        out += raw[y * (row + 1) + 1:(y + 1) * (row + 1)]
+        out += raw[y * (row + 1) + 1 : (y + 1) * (row + 1)]
     return w, h, bytes(out), kinds.count(b"IDAT")
 
 
@@ -88,8 +92,9 @@ def main():
             with open(raw_path, "wb") as f:
                 f.write(rgb)
             for blocks, idat in (("stored", "1048576"), ("fixed", "1048576"), ("fixed", "777")):
-                subprocess.run([args.tool, str(w), str(h), raw_path, png_path, blocks, idat],
-                               check=True)
+                subprocess.run(
+                    [args.tool, str(w), str(h), raw_path, png_path, blocks, idat], check=True
+                )
                 with open(png_path, "rb") as f:
                     png = f.read()
                 try:
@@ -98,8 +103,10 @@ def main():
                     why = "" if ok else "pixels or size differ"
                 except ValueError as e:
                     ok, why, n_idat = False, str(e), 0
-                print("%-4s %-24s %-6s idat<=%-7s %8d -> %8d bytes, %d IDAT %s" %
-                      ("ok" if ok else "FAIL", name, blocks, idat, len(rgb), len(png), n_idat, why))
+                print(
+                    "%-4s %-24s %-6s idat<=%-7s %8d -> %8d bytes, %d IDAT %s"
+                    % ("ok" if ok else "FAIL", name, blocks, idat, len(rgb), len(png), n_idat, why)
+                )
                 failed += not ok
     print("png_zlib_check: %s" % ("FAILED" if failed else "all images decode exactly"))
     return 1 if failed else 0

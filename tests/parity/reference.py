@@ -5,6 +5,7 @@ quantized index falls outside [-2**31, 2**31 - 1] is an input error ("step").
 Quantization is `floor(m / step + 0.5)` and a candidate flow is `ix * step`,
 both evaluated in double exactly as written.
 """
+
 import operator
 
 import numpy as np
@@ -79,7 +80,9 @@ def _quantize(M, step):
     """int64 bin indices (ix, iy) of motions M (x and y only)."""
     q = np.floor(M[:, :2] / step + 0.5)
     if q.size and (q.min() < _LO or q.max() > _HI):
-        raise ValueError("step: a motion's bin index does not fit int32 (motion too large for step)")
+        raise ValueError(
+            "step: a motion's bin index does not fit int32 (motion too large for step)"
+        )
     q = q.astype(np.int64)
     return q[:, 0], q[:, 1]
 
@@ -223,14 +226,23 @@ def compute(P0, P1, F0, c0, c1, step=0.01, k=10, bidirectional=True, w_r=1.0, w_
         loss += loss1
         for d in range(3):
             grad[:, d] -= np.bincount(nn, weights=g1[:, d], minlength=len(P0))
-    return {"loss": float(loss), "grad": grad, "rigid0": T0, "free0": FF0,
-            "flow1": F1, "rigid1": T1, "free1": FF1}
+    return {
+        "loss": float(loss),
+        "grad": grad,
+        "rigid0": T0,
+        "free0": FF0,
+        "flow1": F1,
+        "rigid1": T1,
+        "free1": FF1,
+    }
 
 
 def load_inputs(directory):
     """(P0, P1, F0, c0, c1) from P0.npy, P1.npy, F0.npy, c0.npy, c1.npy; clouds as float64."""
+
     def load(name):
         return np.load(f"{directory}/{name}.npy")
+
     return (*(load(n).astype(np.float64) for n in ("P0", "P1", "F0")), load("c0"), load("c1"))
 
 
@@ -260,14 +272,18 @@ def _self_test():
         return centre + (rng.random((n, 3)) - 0.5) * size
 
     moves = [(0.30, -0.12, 0.0), (-0.55, 0.21, 0.0), (0.0, 0.0, 0.0)]
-    boxes = [box(np.array(ctr), np.array([4.0, 2.0, 1.5]), 300)
-             for ctr in [(0, 0, 1), (10, 5, 1), (-8, -6, 1)]]
+    boxes = [
+        box(np.array(ctr), np.array([4.0, 2.0, 1.5]), 300)
+        for ctr in [(0, 0, 1), (10, 5, 1), (-8, -6, 1)]
+    ]
     noise = box(np.array([0.0, 20.0, 1.0]), np.array([30.0, 5.0, 2.0]), 50)
     P0 = np.concatenate(boxes + [noise])
-    t = np.concatenate([np.tile(m, (len(b), 1)) for m, b in zip(moves, boxes)]
-                       + [np.zeros((len(noise), 3))])
-    c0 = np.concatenate([np.full(len(b), lab) for lab, b in zip([7, 3, 100], boxes)]
-                        + [np.full(len(noise), -1)])
+    t = np.concatenate(
+        [np.tile(m, (len(b), 1)) for m, b in zip(moves, boxes)] + [np.zeros((len(noise), 3))]
+    )
+    c0 = np.concatenate(
+        [np.full(len(b), lab) for lab, b in zip([7, 3, 100], boxes)] + [np.full(len(noise), -1)]
+    )
     P1 = P0 + t
     G = t + rng.normal(0, 0.003, t.shape)
     T, FF = runoff(P0, P1, G, c0, step)
@@ -295,12 +311,19 @@ def _self_test():
     assert abs(out["loss"] - 2 * 0.002) < 1e-9
 
     # Input errors name the argument.
-    bad = [(dict(P0=P0[:0]), "P0"), (dict(P1=np.zeros((0, 3))), "P1"),
-           (dict(F0=t[:-1]), "F0"), (dict(c0=c0[:-1]), "c0"), (dict(c1=c0[1:]), "c1"),
-           (dict(P1=np.where(P1 == P1[0, 0], np.nan, P1)), "P1"),
-           (dict(F0=np.where(t == t[0, 0], np.inf, t)), "F0"),
-           (dict(step=0.0), "step"), (dict(step=np.nan), "step"), (dict(k=0), "k"),
-           (dict(step=1e-12), "step")]
+    bad = [
+        (dict(P0=P0[:0]), "P0"),
+        (dict(P1=np.zeros((0, 3))), "P1"),
+        (dict(F0=t[:-1]), "F0"),
+        (dict(c0=c0[:-1]), "c0"),
+        (dict(c1=c0[1:]), "c1"),
+        (dict(P1=np.where(P1 == P1[0, 0], np.nan, P1)), "P1"),
+        (dict(F0=np.where(t == t[0, 0], np.inf, t)), "F0"),
+        (dict(step=0.0), "step"),
+        (dict(step=np.nan), "step"),
+        (dict(k=0), "k"),
+        (dict(step=1e-12), "step"),
+    ]
     for kw, name in bad:
         args = dict(P0=P0, P1=P1, F0=t, c0=c0, c1=c0, step=step) | kw
         try:

@@ -6,6 +6,7 @@ core issue) and forward-only with other step/k, and the real pair of ../shared/d
 
 usage: run_parity.py --tool PATH [--shared DIR] [--work DIR]
 """
+
 import argparse
 import os
 import subprocess
@@ -38,8 +39,16 @@ def av2_inputs(tool, data, indir):
     for name, value in (("P0", P0), ("P1", P1), ("F0", F0)):
         np.save(os.path.join(indir, name + ".npy"), value)
     for c, name in ((0, "P0"), (1, "P1")):
-        run([tool, "dbscan", os.path.join(indir, name + ".npy"),
-             os.path.join(indir, f"c{c}.npy"), "0.5", "5"])
+        run(
+            [
+                tool,
+                "dbscan",
+                os.path.join(indir, name + ".npy"),
+                os.path.join(indir, f"c{c}.npy"),
+                "0.5",
+                "5",
+            ]
+        )
 
 
 def main():
@@ -59,13 +68,23 @@ def main():
         run([args.tool, "compute", indir, outdir, *compute_flags])
         results[name] = compare(indir, outdir, *compare_flags)
 
-    case("synthetic-double", lambda d: run([args.tool, "scene", "20000", "3", d]),
-         compare_flags=["--strict"])
-    case("synthetic-float", lambda d: run([args.tool, "scene", "20000", "4", d]), ["--float"],
-         ["--tol", "1e-5"])
-    case("synthetic-forward-k3", lambda d: run([args.tool, "scene", "10000", "5", d]),
-         ["--k", "3", "--step", "0.05", "--no-bidirectional"],
-         ["--k", "3", "--step", "0.05", "--no-bidirectional", "--strict"])
+    case(
+        "synthetic-double",
+        lambda d: run([args.tool, "scene", "20000", "3", d]),
+        compare_flags=["--strict"],
+    )
+    case(
+        "synthetic-float",
+        lambda d: run([args.tool, "scene", "20000", "4", d]),
+        ["--float"],
+        ["--tol", "1e-5"],
+    )
+    case(
+        "synthetic-forward-k3",
+        lambda d: run([args.tool, "scene", "10000", "5", d]),
+        ["--k", "3", "--step", "0.05", "--no-bidirectional"],
+        ["--k", "3", "--step", "0.05", "--no-bidirectional", "--strict"],
+    )
     data = os.path.join(args.shared, "data", "av2-demo")
     if os.path.isfile(os.path.join(data, "pc0.npy")):
         case("av2-demo", lambda d: av2_inputs(args.tool, data, d))
