@@ -29,7 +29,8 @@ fi
 [ "${RVLOSS_SETUP_PYTHON:-1}" = 1 ] || exit 0
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv=${RVLOSS_VENV:-$root/build/venv}
-py_packages=(python3-dev python3-venv python3-numpy python3-torch python3-h5py)
+py_packages=(python3-dev python3-venv python3-numpy python3-torch python3-h5py
+             clang-format)  # clang-format: the format check of scripts/test.sh
 if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ]; then
   py_packages+=(libegl1 libgl1 libusb-1.0-0)  # shared libraries open3d loads
 fi

@@ -45,4 +45,10 @@ if [ "${1:-}" != "--sanitize" ]; then
     --no-build-isolation --no-deps --config-settings=build-dir="$root/build/python" \
     --config-settings=cmake.define.RVLOSS_WERROR=ON "$root"
   (cd "$root" && RVLOSS_TOOLS_DIR="$build/tests" "$vpy" -m pytest -q python/tests)
+
+  # Formatting and lint: ruff (pyproject.toml's rules) and .clang-format on the tracked sources.
+  echo "test: ruff and clang-format"
+  (cd "$root" && "$(dirname "$vpy")/ruff" format --check --quiet python bench scripts tests &&
+    "$(dirname "$vpy")/ruff" check --quiet python bench scripts tests &&
+    git ls-files -z '*.hpp' '*.cpp' '*.cuh' '*.cu' '*.inl' | xargs -0 clang-format --dry-run --Werror)
 fi
