@@ -121,9 +121,15 @@ struct Compute {
   std::vector<Eigen::Index> nn;
 };
 
+/// |v| without underflow: scaled by its largest component first.
+inline double norm(const Eigen::Vector3d& v) {
+  const double s = v.cwiseAbs().maxCoeff();
+  return s > 0 ? s * (v / s).norm() : 0.0;
+}
+
 inline Eigen::Vector3d unit(const Eigen::Vector3d& v) {
-  const double n = v.norm();
-  return n > 0 ? Eigen::Vector3d(v / n) : Eigen::Vector3d::Zero();
+  const double s = v.cwiseAbs().maxCoeff();
+  return s > 0 ? Eigen::Vector3d((v / s) / (v / s).norm()) : Eigen::Vector3d::Zero();
 }
 
 inline Compute compute(const Mat& P0, const Mat& P1, const Mat& F0, const Eigen::VectorXi& c0,
@@ -138,7 +144,7 @@ inline Compute compute(const Mat& P0, const Mat& P1, const Mat& F0, const Eigen:
   for (Eigen::Index i = 0; i < P0.rows(); ++i) {
     const Eigen::Vector3d F = F0.row(i).transpose();
     const Eigen::Vector3d dr = F - f.rigid.row(i).transpose(), df = F - f.free.row(i).transpose();
-    out.loss += (wr * dr.norm() + wf * df.norm()) / L0;
+    out.loss += (wr * norm(dr) + wf * norm(df)) / L0;
     out.grad.row(i) += ((wr * unit(dr) + wf * unit(df)) / L0).transpose();
   }
   if (!bidirectional) return out;
@@ -154,7 +160,7 @@ inline Compute compute(const Mat& P0, const Mat& P1, const Mat& F0, const Eigen:
   for (Eigen::Index j = 0; j < P1.rows(); ++j) {
     const Eigen::Vector3d F = out.flow1.row(j).transpose();
     const Eigen::Vector3d dr = F - b.rigid.row(j).transpose(), df = F - b.free.row(j).transpose();
-    out.loss += (wr * dr.norm() + wf * df.norm()) / L1;
+    out.loss += (wr * norm(dr) + wf * norm(df)) / L1;
     out.grad.row(out.nn[static_cast<std::size_t>(j)]) -=
         ((wr * unit(dr) + wf * unit(df)) / L1).transpose();
   }

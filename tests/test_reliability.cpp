@@ -113,7 +113,7 @@ TEST_CASE("reliability: finding 2: float P0 + F0 beyond the float range is refus
   CHECK(std::isfinite(r.loss));
 }
 
-TEST_CASE("reliability: finding 3: refine() with z = +-1e308 is refused; spatial_order copes") {
+TEST_CASE("reliability: finding 3: refine() with z = +-1e308 is refused, spatial_order copes") {
   // The key-range check looked at x and y only, and spatial_order converted NaN to uint32.
   Eigen::MatrixX3d P0 = Eigen::MatrixX3d::Zero(4, 3);
   P0(1, 2) = 1e308;
@@ -235,4 +235,27 @@ TEST_CASE("reliability: hdbscan refuses neighbour lists beyond the memory bound"
   rvloss::HdbscanParams h;
   h.min_cluster_size = n;
   CHECK(refused_argument([&] { rvloss::hdbscan(P, h); }) == "min_samples");
+}
+
+TEST_CASE("reliability: huge weights over tiny differences: finite gradient, exact loss") {
+  // Found by fuzzing (tests/fuzz/regressions/compute/huge-weight-denormal-difference-52fb4587):
+  // (w / |d|) * d overflowed for w = 1e300 and |d| ~ 1e-45 although w * (d / |d|) is w; and
+  // |d| underflowed to 0 below 1e-162 (no gradient, no loss).
+  const Eigen::MatrixX3d P = Eigen::MatrixX3d::Zero(2, 3);
+  const Eigen::VectorXi c = Eigen::VectorXi::Zero(2);
+  rvloss::Options opt;
+  opt.rigid_weight = opt.free_weight = 1e300;
+  for (const double d : {1e-45, 1e-200})
+    for (const bool bidirectional : {false, true}) {
+      opt.bidirectional = bidirectional;
+      const Eigen::MatrixX3d F = Eigen::MatrixX3d::Constant(2, 3, d);
+      const auto r = rvloss::compute(P, P, F, c, c, opt);
+      REQUIRE(r.grad.allFinite());
+      REQUIRE(std::isfinite(r.loss));
+      if (bidirectional) continue;
+      // T = FF = 0: the loss is (w_r + w_f) |F_i| averaged, each gradient row (w_r + w_f) / 2
+      // times the unit vector of F_i.
+      CHECK(r.loss == doctest::Approx(2e300 * d * std::sqrt(3.0)));
+      for (int a = 0; a < 3; ++a) CHECK(r.grad(0, a) == doctest::Approx(1e300 / std::sqrt(3.0)));
+    }
 }

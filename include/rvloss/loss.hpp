@@ -5,10 +5,31 @@
 ///   dloss/dF_i = (1/L) ( w_r u(F_i - T_i) + w_f u(F_i - FF_i) ),  u(v) = v/|v|, u(0) = 0.
 
 #include <Eigen/Core>
+#include <cmath>
 
 #include "rvloss/points.hpp"
 
 namespace rvloss {
+
+namespace detail {
+
+/// |v|: the square root of the sum of squares, or, where that underflows to 0 for a non-zero v
+/// (components below about 1e-162), the same of v scaled by its largest component.
+inline double norm(const Eigen::Vector3d& v) {
+  const double n = v.norm();
+  if (n > 0 || (v.array() == 0).all()) return n;
+  const double s = v.cwiseAbs().maxCoeff();
+  return s * (v / s).norm();
+}
+
+/// w * v / n for a vector v of norm n > 0: (w / n) * v, or w * (v / n) where w / n overflows
+/// (a large weight over a tiny n), which stays within w.
+inline Eigen::Vector3d scaled_unit(double w, double n, const Eigen::Vector3d& v) {
+  const double s = w / n;
+  return std::isfinite(s) ? Eigen::Vector3d(s * v) : Eigen::Vector3d(w * (v / n));
+}
+
+}  // namespace detail
 
 /// Loss of flow `F` (#P by 3) against rigid `T` and free-form `FF` pseudo labels (#P by 3).
 /// If `grad` is given it is resized to #P by 3 and receives dloss/dF. Sums run in index
@@ -24,12 +45,12 @@ double direction_loss(const CloudF& F, const Points<Scalar>& T, const Points<Sca
     const Eigen::Vector3d f = traits::point(F, i).template cast<double>();
     const Eigen::Vector3d dr = f - T.row(i).transpose().template cast<double>();
     const Eigen::Vector3d df = f - FF.row(i).transpose().template cast<double>();
-    const double nr = dr.norm(), nf = df.norm();
+    const double nr = detail::norm(dr), nf = detail::norm(df);
     sum += w_r * nr + w_f * nf;
     if (grad) {
       Eigen::Vector3d g = Eigen::Vector3d::Zero();
-      if (nr > 0) g += (w_r / nr) * dr;
-      if (nf > 0) g += (w_f / nf) * df;
+      if (nr > 0) g += detail::scaled_unit(w_r, nr, dr);
+      if (nf > 0) g += detail::scaled_unit(w_f, nf, df);
       grad->row(i) = inv_n * g.transpose();
     }
   }

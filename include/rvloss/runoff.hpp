@@ -56,8 +56,8 @@ std::pair<double, double> check_source(const CloudP& P, const char* p_name, cons
 }
 
 /// Checks the inputs refine() takes: the options, `P0` with `F0` and `c0`, and `P1`. Returns
-/// the clouds' magnitude: the largest |coordinate| of P0 and P1 plus that of F0, a bound on
-/// every coordinate of the searches' points and queries (make_plan checks each step against it).
+/// the clouds' magnitude: the largest |coordinate| of P0 and P1 plus that of F0 (make_plan
+/// checks each step against the scalar type's spacing there).
 template <class CloudP0, class CloudF0, class CloudP1>
 double check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
                     const Eigen::Ref<const Eigen::VectorXi>& c0, const CloudP1& P1) {
@@ -79,9 +79,9 @@ double check_inputs(const Options& opt, const CloudP0& P0, const CloudF0& F0,
   const double magnitude = check_inputs(opt, P0, F0, c0, P1);
   require(c1.size() == traits::size(P1), "c1", "has ", c1.size(), " entries but P1 has ",
           traits::size(P1), " rows");
-  // Each point's term is at most (w_r + w_f) * 7 * magnitude, its gradient (w_r + w_f); the
-  // loss is summed in double and returned in Scalar.
-  const double term = (opt.rigid_weight + opt.free_weight) * std::max(8 * magnitude, 2.0);
+  // Each point's term is at most (w_r + w_f) * 7 * magnitude, a gradient row (both directions)
+  // 4 (w_r + w_f); the loss is summed in double and returned in Scalar.
+  const double term = (opt.rigid_weight + opt.free_weight) * std::max(8 * magnitude, 4.0);
   const auto rows = static_cast<double>(std::max(traits::size(P0), traits::size(P1)));
   require(term <= static_cast<double>(std::numeric_limits<Scalar>::max()) &&
               term * rows <= std::numeric_limits<double>::max(),
