@@ -240,12 +240,13 @@ TEST_CASE("reliability: hdbscan refuses neighbour lists beyond the memory bound"
 TEST_CASE("reliability: huge weights over tiny differences: finite gradient, exact loss") {
   // Found by fuzzing (tests/fuzz/regressions/compute/huge-weight-denormal-difference-52fb4587):
   // (w / |d|) * d overflowed for w = 1e300 and |d| ~ 1e-45 although w * (d / |d|) is w; and
-  // |d| underflowed to 0 below 1e-162 (no gradient, no loss).
+  // |d| underflowed to 0 below 1e-162 (no gradient, no loss); a subnormal |d| is too coarse to
+  // divide by (tests/fuzz/regressions/compute/subnormal-difference-689830bc).
   const Eigen::MatrixX3d P = Eigen::MatrixX3d::Zero(2, 3);
   const Eigen::VectorXi c = Eigen::VectorXi::Zero(2);
   rvloss::Options opt;
   opt.rigid_weight = opt.free_weight = 1e300;
-  for (const double d : {1e-45, 1e-200})
+  for (const double d : {1e-45, 1e-200, std::numeric_limits<double>::denorm_min()})
     for (const bool bidirectional : {false, true}) {
       opt.bidirectional = bidirectional;
       const Eigen::MatrixX3d F = Eigen::MatrixX3d::Constant(2, 3, d);

@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <limits>
 
 #include "rvloss/points.hpp"
 
@@ -22,11 +23,14 @@ inline double norm(const Eigen::Vector3d& v) {
   return s * (v / s).norm();
 }
 
-/// w * v / n for a vector v of norm n > 0: (w / n) * v, or w * (v / n) where w / n overflows
-/// (a large weight over a tiny n), which stays within w.
+/// w * v / n for a vector v of norm n > 0: (w / n) * v, or, where w / n overflows (a large
+/// weight over a tiny n) or n is subnormal (too coarse to divide by), w times the unit vector of
+/// v scaled by its largest component.
 inline Eigen::Vector3d scaled_unit(double w, double n, const Eigen::Vector3d& v) {
   const double s = w / n;
-  return std::isfinite(s) ? Eigen::Vector3d(s * v) : Eigen::Vector3d(w * (v / n));
+  if (std::isfinite(s) && n >= std::numeric_limits<double>::min()) return s * v;
+  const Eigen::Vector3d u = v / v.cwiseAbs().maxCoeff();
+  return (w / u.norm()) * u;
 }
 
 }  // namespace detail
