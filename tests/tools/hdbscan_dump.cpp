@@ -4,7 +4,12 @@
 //   hdbscan_dump IN.npy OUT.npy [--min-cluster-size N] [--min-samples N] [--epsilon E]
 //                [--alpha A] [--method eom|leaf] [--allow-single-cluster]
 //                [--preset default|opensceneflow|opensceneflow_cluster] [--threads T]
-//                [--repeat R] [--probabilities PROB.npy]
+//                [--repeat R] [--probabilities PROB.npy] [--all PREFIX]
+//
+// --all PREFIX also writes every other output: PREFIX_probabilities.npy (float64),
+// PREFIX_persistence.npy (float64), PREFIX_ct_parent.npy, PREFIX_ct_child.npy,
+// PREFIX_ct_lambda.npy (float64) and PREFIX_ct_size.npy (the condensed tree), so that two
+// builds can be compared byte for byte.
 
 #include <algorithm>
 #include <chrono>
@@ -24,7 +29,7 @@ namespace {
                "hdbscan_dump: %s\nusage: hdbscan_dump IN.npy OUT.npy [--min-cluster-size N] "
                "[--min-samples N] [--epsilon E] [--alpha A] [--method eom|leaf] "
                "[--allow-single-cluster] [--preset default|opensceneflow|opensceneflow_cluster] "
-               "[--threads T] [--repeat R] [--probabilities PROB.npy]\n",
+               "[--threads T] [--repeat R] [--probabilities PROB.npy] [--all PREFIX]\n",
                why);
   std::exit(2);
 }
@@ -36,7 +41,7 @@ int main(int argc, char** argv) {
   const std::string in = argv[1], out = argv[2];
   rvloss::HdbscanParams params;
   int repeat = 1;
-  std::string prob_path;
+  std::string prob_path, all_prefix;
   for (int i = 3; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -79,6 +84,8 @@ int main(int argc, char** argv) {
       repeat = std::max(1, std::stoi(value()));
     } else if (a == "--probabilities") {
       prob_path = value();
+    } else if (a == "--all") {
+      all_prefix = value();
     } else {
       usage(("unknown option " + a).c_str());
     }
@@ -95,6 +102,15 @@ int main(int argc, char** argv) {
     }
     rvloss::npy::save_matrix(out, result.labels);
     if (!prob_path.empty()) rvloss::npy::save_matrix(prob_path, result.probabilities);
+    if (!all_prefix.empty()) {
+      const rvloss::HdbscanCondensedTree& ct = result.condensed_tree;
+      rvloss::npy::save_matrix(all_prefix + "_probabilities.npy", result.probabilities);
+      rvloss::npy::save_matrix(all_prefix + "_persistence.npy", result.cluster_persistence);
+      rvloss::npy::save_matrix(all_prefix + "_ct_parent.npy", ct.parent);
+      rvloss::npy::save_matrix(all_prefix + "_ct_child.npy", ct.child);
+      rvloss::npy::save_matrix(all_prefix + "_ct_lambda.npy", ct.lambda);
+      rvloss::npy::save_matrix(all_prefix + "_ct_size.npy", ct.child_size);
+    }
     std::printf("clusters=%d noise=%ld seconds=%.6f\n", result.num_clusters,
                 static_cast<long>((result.labels.array() < 0).count()), best);
   } catch (const std::exception& e) {
