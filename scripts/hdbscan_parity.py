@@ -11,7 +11,8 @@ labelings is >= 0.99 and the cluster counts differ by at most 1%. Cases:
   (b) synthetic clouds generated here with a fixed seed, with min_cluster_size=20 and
       otherwise default parameters, with leaf selection, and one alpha = 1.1 case.
 
-Each case is compared with two exact-mode runs of the package, and both must pass:
+Each case is compared with two exact-mode runs of the package, and both must pass (the av2
+sweeps with both only under --full; the ctest case compares them with boruvka_kdtree):
 `algorithm='prims_kdtree'` (exact Prim's) and `algorithm='boruvka_kdtree',
 approx_min_span_tree=False` (what `algorithm='best'` picks in 3-D, and the fastest). The latter
 is not always minimal: on av2 sweep 0 its tree weighs 14268.5726 where Prim's and rvloss find
@@ -25,7 +26,8 @@ weighs that core distance), and the package's result depends on the order in whi
 them. With the library defaults (min_cluster_size=5) this order changes many tiny clusters: the
 package's own exact algorithms (boruvka_kdtree and prims_kdtree) then agree only to ARI ~0.85-0.99
 on these clouds, so no implementation can meet the 0.99 bar against either. Those runs are
-printed as INFO lines (C++ against both, and the package against itself) and are not gated.
+printed as INFO lines (C++ against both, and the package against itself, with --full) and are
+not gated.
 
 Prints one line per case; exits 1 if any case fails. --self-test-divergence corrupts the C++
 labels before comparing, to show that the script then fails.
@@ -39,6 +41,9 @@ import subprocess
 import sys
 import tempfile
 import time
+
+# Without --full, clouds above this size are compared with boruvka_kdtree only.
+PRIMS_MAX_POINTS = 20000
 
 # Single-threaded Python for the timing (must be set before numpy is imported).
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -93,10 +98,13 @@ def python_hdbscan(X, params, algorithm="boruvka_kdtree", n_jobs=1):
     return clusterer.fit(X).labels_
 
 
-def references(params):
-    """Exact-mode package algorithms that honour `params`."""
+def references(params, n, full):
+    """Exact-mode package algorithms that honour `params` for a cloud of `n` points (Prim's
+    on the av2 sweeps only with --full: it takes about 40 s per sweep)."""
     if params.get("alpha", 1.0) != 1.0:
         return ["prims_kdtree"]
+    if n > PRIMS_MAX_POINTS and not full:
+        return ["boruvka_kdtree"]
     return ["prims_kdtree", "boruvka_kdtree"]
 
 
@@ -187,6 +195,11 @@ def main():
     parser.add_argument("--repeat", type=int, default=3, help="timing runs (best is kept)")
     parser.add_argument("--no-timing", action="store_true", help="skip the timing comparison")
     parser.add_argument(
+        "--full",
+        action="store_true",
+        help="also compare the av2 sweeps with prims_kdtree and print the INFO runs",
+    )
+    parser.add_argument(
         "--self-test-divergence",
         action="store_true",
         help="corrupt the C++ labels before comparing (the script must fail)",
@@ -243,7 +256,7 @@ def main():
             k_got = num_clusters(got)
             parts = []
             ok = True
-            for algorithm in references(params):
+            for algorithm in references(params, len(X), args.full):
                 ref = python_hdbscan(X, params, algorithm)
                 ari = adjusted_rand_score(ref, got)
                 k_ref = num_clusters(ref)
@@ -255,7 +268,7 @@ def main():
             failures += not ok
             print(f"{'PASS' if ok else 'FAIL'} {name}: " + "; ".join(parts) + " (python/c++)")
 
-        if not args.self_test_divergence:
+        if args.full and not args.self_test_divergence:
             for name, X in clouds.items():
                 for method in ("eom", "leaf"):
                     params = dict(cluster_selection_method=method)

@@ -27,6 +27,14 @@ else
   build="$root/build/release"
   flags=(-DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_BENCH=ON)
 fi
+# RVLOSS_NANOFLANN=VERSION: against ../shared/third_party/nanoflann-VERSION instead of the
+# system's nanoflann (.ci/run runs the sanitizer pass against 1.12.1).
+if [ -n "${RVLOSS_NANOFLANN:-}" ]; then
+  nf="$root/../shared/third_party/nanoflann-$RVLOSS_NANOFLANN/include"
+  [ -f "$nf/nanoflann.hpp" ] || { echo "test: no $nf/nanoflann.hpp" >&2; exit 1; }
+  flags+=("-DRVLOSS_NANOFLANN_INCLUDE_DIR=$nf")
+  build="$build-nanoflann-$RVLOSS_NANOFLANN"
+fi
 cmake -S "$root" -B "$build" -DRVLOSS_BUILD_TESTS=ON -DRVLOSS_BUILD_EXAMPLES=ON \
   -DRVLOSS_WERROR=ON -DPython3_EXECUTABLE="$vpy" -DRVLOSS_EVAL_PYTHON="$eval_py" "${flags[@]}" \
   >/dev/null
