@@ -160,6 +160,13 @@ def frame_keys(path: Path) -> list[str]:
         return sorted((k for k in f), key=int)
 
 
+def default_sigint():
+    """``preexec_fn`` for a CLI run that a test interrupts with SIGINT: a shell without job
+    control starts background jobs (and so this test run) with SIGINT ignored, the child would
+    inherit that, and Python then installs no KeyboardInterrupt handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def stop_mid_scene(proc: subprocess.Popen, d: Path, timeout: float = 120):
     """Waits until some process of the run works on a scene of ``d`` (its temporary copy
     exists), freezes that process with SIGSTOP and returns (pid, temp file) once the copy is

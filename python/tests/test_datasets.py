@@ -24,6 +24,7 @@ from datasets_util import (
     REPO,
     assert_same_datasets,
     copy,
+    default_sigint,
     frame_keys,
     pristine,
     read_all,
@@ -511,7 +512,12 @@ def _run_and_interrupt(args, d: Path, sig: int):
     """Starts ``rvloss ARGS``, stops the process working on a scene of ``d`` mid-scene, sends
     it ``sig`` and returns (exit status, stderr, interrupted pid, temp file)."""
     proc = subprocess.Popen(
-        rvloss_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO
+        rvloss_cmd(*args),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        preexec_fn=default_sigint,
     )
     try:
         pid, temp = stop_mid_scene(proc, d)
@@ -581,6 +587,7 @@ def test_ctrl_c_with_workers(data, clustered, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         cwd=REPO,
+        preexec_fn=default_sigint,
     )
     pid, _ = stop_mid_scene(proc, d)
     os.kill(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C reaches the main process
