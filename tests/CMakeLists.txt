@@ -135,3 +135,9 @@ add_subdirectory(cuda)
 
 # Fuzz targets: the seed and regression corpora replayed by every build (tests/fuzz).
 add_subdirectory(fuzz)
+
+# The examples' command-line parser (examples/common/cli.hpp) and rvloss-refine's options.
+add_executable(cli_tests test_cli.cpp)
+target_link_libraries(cli_tests PRIVATE rvloss::rvloss doctest::doctest)
+rvloss_warnings(cli_tests)
+doctest_discover_tests(cli_tests)

@@ -1,30 +1,24 @@
 #pragma once
-// Command-line parsing of rvloss-refine, apart from main() so that it can be tested and fuzzed
+// Command-line parsing of rvloss-refine (with examples/common/cli.hpp, the parser of every
+// example), apart from main() so that it can be tested and fuzzed
 // (tests/fuzz/fuzz_refine_args.cpp). parse() touches no file: frame folders and lists are
 // resolved by resolve_frames() once main() runs.
 
-#include <cerrno>
-#include <climits>
-#include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <rvloss/errors.hpp>
 #include <rvloss/options.hpp>
 #include <stdexcept>
 #include <string>
 #include <system_error>
 #include <vector>
 
+#include "../common/cli.hpp"
+
 namespace refine_cli {
 
 namespace fs = std::filesystem;
-
-/// A bad command line: `what()` is the one-line reason (exit status 2).
-class usage_error : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
+using cli::usage;
+using cli::usage_error;
 
 struct FramePaths {
   std::string source, target, flow, labels, ground0, ground1, gt, classes;
@@ -43,130 +37,82 @@ struct Args {
   rvloss::Options opt;
 };
 
-inline const char* usage_text() {
-  return "usage: rvloss-refine (--source P0.npy --target P1.npy --flow F0.npy [--labels C0.npy] "
-         "[--ground0 G0.npy --ground1 G1.npy] [--gt FLOW.npy --classes CLASS.npy] | --dir DIR... "
-         "| --list FILE [--flow-name NAME]) --out DIR [--cluster hdbscan|dbscan] [--eps E] "
-         "[--min-points M] [--k K] [--step S] [--threads T] [--selection votes|consistency] "
-         "[--rigid-model translation|se2] [--single-stage] [--keep-ground] "
-         "[--metrics official|opensceneflow] [--json FILE] [--png FILE] [--png-resolution M] "
-         "[--png-radius R] [--quiet] [--help]\n";
+/// The options of rvloss-refine, setting the fields of `a`.
+inline cli::Parser parser(Args& a) {
+  cli::Parser p("rvloss-refine",
+                "Refines a predicted scene flow with the runoff vote (rvloss::refine): writes "
+                "OUT/rigid.npy and OUT/free.npy (float32, #P0 x 3, ground rows 0), or "
+                "OUT/NNNN/rigid.npy and OUT/NNNN/free.npy for frame NNNN of several, and with "
+                "ground truth prints the AV2 metrics of the input and refined flows. On any "
+                "error nothing is written and the exit status is 1.");
+  p.synopsis(
+      "(--source P0.npy --target P1.npy --flow F0.npy [--labels C0.npy] [--ground0 G0.npy "
+      "--ground1 G1.npy] [--gt FLOW.npy --classes CLASS.npy] | --dir DIR... | --list FILE) "
+      "[--flow-name NAME] --out DIR [--cluster hdbscan|dbscan] [--eps E] [--min-points M] "
+      "[--k K] [--step S] [--threads T] [--selection votes|consistency] "
+      "[--rigid-model translation|se2] [--single-stage] [--keep-ground] "
+      "[--metrics official|opensceneflow] [--json FILE] [--png FILE] [--png-resolution M] "
+      "[--png-radius R] [--quiet] [--help]");
+  FramePaths& s = a.single;
+  p.text("--source", "P0.npy", s.source, "one frame: the source cloud, (N, 3) float32 or float64");
+  p.text("--target", "P1.npy", s.target, "its target cloud, (M, 3)");
+  p.text("--flow", "F0.npy", s.flow, "its predicted flow of P0, (N, 3), the flow refined");
+  p.text("--labels", "C0.npy", s.labels, "cluster labels of P0, int32, -1 = unclustered")
+      .default_text("none: clustered with --cluster");
+  p.text("--ground0", "G0.npy", s.ground0, "ground mask of P0 (0 or 1); ground rows are dropped");
+  p.text("--ground1", "G1.npy", s.ground1, "ground mask of P1");
+  p.text("--gt", "FLOW.npy", s.gt, "ground-truth flow of P0, for the metrics");
+  p.text("--classes", "CLASS.npy", s.classes, "AV2 class of each point of P0, int32");
+  p.texts("--dir", "DIR", a.dirs,
+          "a frame laid out like ../shared/data/av2-demo: pc0, pc1 and --flow-name .npy, and "
+          "ground0, ground1, labels0, flow0 and class0 where present; may be repeated");
+  p.text("--list", "FILE", a.list, "a file naming one frame folder per line (# comments)");
+  p.text("--flow-name", "NAME", a.flow_name, "the predicted flow of a --dir or --list frame");
+  p.text("--out", "DIR", a.out, "output folder (required)").default_text("");
+  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
+           "clusters when no labels are given: HDBSCAN with OpenSceneFlow's settings, or DBSCAN");
+  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
+  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
+  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
+  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
+  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  p.choice("--selection", a.opt.selection,
+           {{"votes", rvloss::Selection::votes}, {"consistency", rvloss::Selection::consistency}},
+           "how each cluster's rigid flow is chosen (docs/semantics.md, \"Beyond the paper\")");
+  p.choice("--rigid-model", a.opt.rigid_model,
+           {{"translation", rvloss::RigidModel::translation}, {"se2", rvloss::RigidModel::se2}},
+           "one translation per cluster, or a translation and a yaw");
+  p.flag("--single-stage", a.single_stage,
+         "rigid flow = each cluster's stage-1 winner (the top GRF peak), no stage-2 vote");
+  p.flag("--keep-ground", a.keep_ground, "ignore the ground masks");
+  p.choice("--metrics", a.metrics_preset, {"official", "opensceneflow"},
+           "AV2 metric definitions (docs/metrics.md)");
+  p.text("--json", "FILE", a.json, "the metrics as JSON (needs ground truth)");
+  p.text("--png", "FILE", a.png,
+         "bird's-eye view of the first frame: predicted, refined rigid, refined free-form and "
+         "ground-truth flows");
+  p.number("--png-resolution", "M", a.png_resolution, "metres per pixel of --png");
+  p.integer("--png-radius", "R", a.png_radius, "dot radius of --png in pixels");
+  p.flag("--quiet", a.quiet, "no progress bar");
+  return p;
 }
 
-[[noreturn]] inline void usage(const std::string& why) {
-  throw usage_error(why);
-}
-
-inline double number(const std::string& flag, const std::string& v) {
-  char* end = nullptr;
-  errno = 0;
-  const double x = std::strtod(v.c_str(), &end);
-  if (v.empty() || end != v.c_str() + v.size()) usage(flag + " needs a number, got '" + v + "'");
-  return x;
-}
-
-/// An integer option: a number with an integer value that fits an int.
-inline int integer(const std::string& flag, const std::string& v) {
-  const double x = number(flag, v);
-  if (!(x >= static_cast<double>(INT_MIN) && x <= static_cast<double>(INT_MAX)) ||
-      x != std::trunc(x))
-    usage(flag + " needs an integer in [" + std::to_string(INT_MIN) + ", " +
-          std::to_string(INT_MAX) + "], got '" + v + "'");
-  return static_cast<int>(x);
-}
-
-/// An enum option read by `parse` (rvloss's *_from_string); its error becomes a usage error.
-template <class Parse>
-auto choice(const std::string& flag, const std::string& v, Parse parse) {
-  try {
-    return parse(v);
-  } catch (const rvloss::invalid_argument& e) {
-    usage(flag + ": " + e.what());
-  }
+/// The usage text: every option with its default.
+inline std::string usage_text() {
+  Args defaults;
+  return parser(defaults).help();
 }
 
 /// Parses the arguments after the program name; throws usage_error. Touches no file.
 inline Args parse(const std::vector<std::string>& argv) {
   Args a;
-  FramePaths& single = a.single;
-  for (std::size_t i = 0; i < argv.size(); ++i) {
-    const std::string& f = argv[i];
-    if (f == "--help" || f == "-h") {
-      a.help = true;
-      return a;
-    }
-    if (f == "--single-stage") {
-      a.single_stage = true;
-      continue;
-    }
-    if (f == "--keep-ground") {
-      a.keep_ground = true;
-      continue;
-    }
-    if (f == "--quiet") {
-      a.quiet = true;
-      continue;
-    }
-    if (i + 1 >= argv.size()) usage("missing value or unknown option " + f);
-    const std::string& v = argv[++i];
-    if (f == "--source")
-      single.source = v;
-    else if (f == "--target")
-      single.target = v;
-    else if (f == "--flow")
-      single.flow = v;
-    else if (f == "--labels")
-      single.labels = v;
-    else if (f == "--ground0")
-      single.ground0 = v;
-    else if (f == "--ground1")
-      single.ground1 = v;
-    else if (f == "--gt")
-      single.gt = v;
-    else if (f == "--classes")
-      single.classes = v;
-    else if (f == "--dir")
-      a.dirs.push_back(v);
-    else if (f == "--list")
-      a.list = v;
-    else if (f == "--flow-name")
-      a.flow_name = v;
-    else if (f == "--out")
-      a.out = v;
-    else if (f == "--json")
-      a.json = v;
-    else if (f == "--png")
-      a.png = v;
-    else if (f == "--cluster")
-      a.cluster = v;
-    else if (f == "--metrics")
-      a.metrics_preset = v;
-    else if (f == "--eps")
-      a.eps = number(f, v);
-    else if (f == "--png-resolution")
-      a.png_resolution = number(f, v);
-    else if (f == "--png-radius")
-      a.png_radius = integer(f, v);
-    else if (f == "--min-points")
-      a.min_points = integer(f, v);
-    else if (f == "--k")
-      a.opt.k = integer(f, v);
-    else if (f == "--step")
-      a.opt.voting_step = number(f, v);
-    else if (f == "--threads")
-      a.opt.num_threads = integer(f, v);
-    else if (f == "--selection")
-      a.opt.selection = choice(f, v, rvloss::selection_from_string);
-    else if (f == "--rigid-model")
-      a.opt.rigid_model = choice(f, v, rvloss::rigid_model_from_string);
-    else
-      usage("unknown option " + f);
+  if (!parser(a).parse(argv)) {
+    a = Args();
+    a.help = true;
+    return a;
   }
-  if (a.cluster != "hdbscan" && a.cluster != "dbscan") usage("--cluster must be hdbscan or dbscan");
-  if (a.metrics_preset != "official" && a.metrics_preset != "opensceneflow")
-    usage("--metrics must be official or opensceneflow");
+  const FramePaths& single = a.single;
   if (a.out.empty()) usage("--out DIR is required");
-  if (a.opt.num_threads < 0) usage("--threads must be >= 0");
   if (a.single_stage && (a.opt.selection != rvloss::Selection::votes ||
                          a.opt.rigid_model != rvloss::RigidModel::translation))
     usage("--single-stage takes neither --selection consistency nor --rigid-model se2");

@@ -8,15 +8,7 @@
 // Frame pairs laid out like shared/data/av2-demo (pc0, pc1, estimate0 or --flow-name, optional
 // ground0, ground1, flow0, class0, labels0 .npy):
 //   rvloss-refine --dir DIR [--dir DIR ...] | --list FILE (one directory per line) --out DIR
-// Options: --cluster hdbscan|dbscan (used when no labels: HDBSCAN with OpenSceneFlow's settings,
-//   or DBSCAN --eps E (0.5 m) --min-points M (5)), --k K (10), --step S (0.01 m),
-//   --threads T (0 = all cores), --selection votes|consistency (votes), --rigid-model
-//   translation|se2 (translation) (docs/semantics.md "Beyond the paper"), --single-stage (rigid
-//   flow = the stage-1 winner of each cluster, no stage-2 vote), --keep-ground (ignore ground
-//   masks), --metrics official| opensceneflow, --json FILE, --png FILE (first frame: predicted /
-//   rigid / free / ground truth;
-//   --png-resolution M metres per pixel (0.1), --png-radius R dot radius (0)), --quiet (no
-//   progress bar).
+// Options: `rvloss-refine --help` lists them with their defaults (examples/refine/args.hpp).
 // Outputs: OUT/rigid.npy and OUT/free.npy (float32, #P0 by 3, ground rows 0) for one frame,
 // OUT/NNNN/rigid.npy and OUT/NNNN/free.npy for frame NNNN of a list. Ground masks hold 0 (not
 // ground) or 1 (ground); other values are errors. Outputs go to new temporary files first and
@@ -260,36 +252,22 @@ __attribute__((format(printf, 2, 3))) void appendf(std::ostringstream& out, cons
     out.write(buf, std::min<std::streamsize>(n, static_cast<std::streamsize>(sizeof buf) - 1));
 }
 
-std::string one_line(std::string s) {
-  for (char& c : s)
-    if (c == '\n' || c == '\r') c = ' ';
-  return s;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
-  const auto bad_usage = [](const std::exception& e) {
-    std::fprintf(stderr, "rvloss-refine: usage: %s (--help for the options)\n",
-                 one_line(e.what()).c_str());
-    return 2;
-  };
-  const auto error = [](const std::exception& e) {
-    std::fprintf(stderr, "rvloss-refine: error: %s\n", one_line(e.what()).c_str());
-    return 1;
-  };
+  constexpr const char* tool = "rvloss-refine";
   Args args;
   try {
-    args = refine_cli::parse(std::vector<std::string>(argv + 1, argv + argc));
+    args = refine_cli::parse(cli::arguments(argc, argv));
     if (args.help) {
-      std::fputs(refine_cli::usage_text(), stdout);
+      std::fputs(refine_cli::usage_text().c_str(), stdout);
       return 0;
     }
     refine_cli::resolve_frames(args);
-  } catch (const refine_cli::usage_error& e) {
-    return bad_usage(e);
+  } catch (const cli::usage_error& e) {
+    return cli::usage_failure(tool, e);
   } catch (const std::exception& e) {
-    return error(e);
+    return cli::failure(tool, e);
   }
   std::vector<std::string> created_dirs;
   std::ostringstream report;  // stdout, printed once the outputs are in place
@@ -467,6 +445,6 @@ int main(int argc, char** argv) {
     std::error_code ec;
     for (auto it = created_dirs.rbegin(); it != created_dirs.rend(); ++it) fs::remove(*it, ec);
     if (args.frames.size() > 1 && !args.quiet) std::fprintf(stderr, "\n");
-    return error(e);
+    return cli::failure(tool, e);
   }
 }

@@ -1,9 +1,9 @@
-// Fuzz target: rvloss-refine's command line (examples/refine/args.hpp). The input is the
-// arguments separated by NUL bytes, optionally followed by "\x01\x01" and the contents of a
-// --list file. Checks: parse() returns or throws usage_error, nothing else; what it returns
-// satisfies the usage rules and parses back to the same from its canonical command line;
-// resolve_frames() on the list contents returns one frame per listed folder or throws
-// usage_error / std::runtime_error.
+// Fuzz target: rvloss-refine's command line (examples/refine/args.hpp, on the examples' parser
+// examples/common/cli.hpp). The input is the arguments separated by NUL bytes, optionally
+// followed by "\x01\x01" and the contents of a --list file. Checks: parse() returns or throws
+// usage_error, nothing else; what it returns satisfies the usage rules and parses back to the
+// same from its canonical command line; resolve_frames() on the list contents returns one frame per
+// listed folder or throws usage_error / std::runtime_error.
 
 #include <unistd.h>
 
@@ -54,13 +54,15 @@ std::vector<std::string> command_line(const Args& a) {
                      std::to_string(a.min_points), "--k", std::to_string(a.opt.k)});
   c.insert(c.end(),
            {"--step", number(a.opt.voting_step), "--threads", std::to_string(a.opt.num_threads)});
+  c.insert(c.end(), {"--selection", rvloss::to_string(a.opt.selection), "--rigid-model",
+                     rvloss::to_string(a.opt.rigid_model)});
   if (a.single_stage) c.push_back("--single-stage");
   if (a.keep_ground) c.push_back("--keep-ground");
   if (a.quiet) c.push_back("--quiet");
   return c;
 }
 
-/// Everything parse() sets, as text (NaN options compare equal this way).
+/// Everything parse() sets, as text.
 std::string describe(const Args& a) {
   std::string d;
   for (const std::string& part : command_line(a)) d += part + '\x1f';
