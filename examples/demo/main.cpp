@@ -8,23 +8,22 @@
 //                               ground1 flow0 estimate0 (.npy); ground points are dropped and
 //                               estimate0 is the guidance (the flow refined)
 // Clusters: --cluster hdbscan (default: OpenSceneFlow's HDBSCAN, min_cluster_size 20,
-//           cluster_selection_epsilon 0.7 m) or --cluster dbscan (--eps E 0.5 m, --min-points M 5)
-// Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --seed N (1)  --forward-only
-//          --png FILE: bird's-eye view of the guidance, refined rigid, refined free-form and
-//          ground-truth flows side by side (rvloss/bev.hpp); --png-resolution R (0.1 m/pixel)
-//          --help: the options with their defaults
+//           cluster_selection_epsilon 0.7 m) or --cluster dbscan (--eps, --min-points)
+// Options: `rvloss_demo --help` lists them with their defaults (parser() below).
 
 #include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
 #include <exception>
 #include <rvloss/bev.hpp>
 #include <rvloss/npy.hpp>
 #include <rvloss/rvloss.hpp>
 #include <rvloss/synthetic_scene.hpp>
 #include <string>
+#include <vector>
+
+#include "../common/cli.hpp"
 
 namespace {
 
@@ -45,81 +44,49 @@ struct Args {
   std::uint64_t seed = 1;
   std::string png;
   rvloss::bev::Options bev;
+  bool help = false;
 };
 
-/// The usage line and every option with its default (from a default Args).
-void print_usage(std::FILE* out) {
-  const Args d;
-  std::fprintf(
-      out,
-      "usage: rvloss_demo [--data DIR] [--cluster hdbscan|dbscan] [--eps E] [--min-points M]\n"
-      "                   [--k K] [--step S] [--threads T] [--seed N] [--forward-only]\n"
-      "                   [--png FILE] [--png-resolution R] [--help]\n"
-      "RVLoss on a LiDAR pair; prints the end-point error of the guidance flow and of the\n"
-      "refined rigid and free-form flows against ground truth.\n"
-      "  --data DIR            real pair laid out like ../shared/data/av2-demo (pc0 pc1 ground0\n"
-      "                        ground1 flow0 estimate0 .npy); default: a synthetic scene made\n"
-      "                        in code (seed --seed)\n"
-      "  --cluster C           hdbscan (OpenSceneFlow preset) or dbscan (default %s)\n"
-      "  --eps E               DBSCAN radius in metres (default %g)\n"
-      "  --min-points M        DBSCAN core points (default %d)\n"
-      "  --k K                 stage-1 candidates per cluster (default %d)\n"
-      "  --step S              voting step in metres (default %g)\n"
-      "  --threads T           worker threads, 0 = all cores (default %d)\n"
-      "  --seed N              seed of the synthetic scene (default %llu)\n"
-      "  --forward-only        the forward term only (default: bidirectional)\n"
-      "  --png FILE            bird's-eye view of guidance, refined rigid, refined free-form\n"
-      "                        and ground-truth flows side by side (default: none)\n"
-      "  --png-resolution R    metres per pixel of --png (default %g)\n"
-      "  --help, -h            this text\n",
-      d.cluster.c_str(), d.eps, d.min_points, d.opt.k, d.opt.voting_step, d.opt.num_threads,
-      static_cast<unsigned long long>(d.seed), d.bev.resolution);
+/// The options of rvloss_demo, setting the fields of `a`.
+cli::Parser parser(Args& a) {
+  cli::Parser p("rvloss_demo",
+                "RVLoss on a LiDAR pair; prints the end-point error of the guidance flow and of "
+                "the refined rigid and free-form flows against ground truth.");
+  p.text("--data", "DIR", a.data,
+         "real pair laid out like ../shared/data/av2-demo (pc0 pc1 ground0 ground1 flow0 "
+         "estimate0 .npy)")
+      .default_text("none: a synthetic scene made in code, seed --seed");
+  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
+           "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
+  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
+  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
+  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
+  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
+  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  p.integer("--seed", "N", a.seed, "seed of the synthetic scene");
+  p.flag("--forward-only", "the forward term only", [&a] {
+     a.opt.bidirectional = false;
+   }).default_text("off: bidirectional");
+  p.text("--png", "FILE", a.png,
+         "bird's-eye view of guidance, refined rigid, refined free-form and ground-truth flows "
+         "side by side");
+  p.number("--png-resolution", "R", a.bev.resolution, "metres per pixel of --png");
+  return p;
 }
 
-[[noreturn]] void usage(const std::string& why) {
-  std::fprintf(stderr, "rvloss_demo: %s\n", why.c_str());
-  print_usage(stderr);
-  std::exit(2);
-}
-
-Args parse(int argc, char** argv) {
+/// Parses the arguments after the program name; throws cli::usage_error.
+Args parse(const std::vector<std::string>& argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    const std::string f = argv[i];
-    const bool has_value = i + 1 < argc;
-    if (f == "--help" || f == "-h") {
-      print_usage(stdout);
-      std::exit(0);
-    }
-    if (f == "--forward-only")
-      a.opt.bidirectional = false;
-    else if (!has_value)
-      usage("missing value or unknown option " + f);
-    else if (f == "--data")
-      a.data = argv[++i];
-    else if (f == "--cluster")
-      a.cluster = argv[++i];
-    else if (f == "--k")
-      a.opt.k = std::atoi(argv[++i]);
-    else if (f == "--step")
-      a.opt.voting_step = std::atof(argv[++i]);
-    else if (f == "--threads")
-      a.opt.num_threads = std::atoi(argv[++i]);
-    else if (f == "--eps")
-      a.eps = std::atof(argv[++i]);
-    else if (f == "--min-points")
-      a.min_points = std::atoi(argv[++i]);
-    else if (f == "--png")
-      a.png = argv[++i];
-    else if (f == "--png-resolution")
-      a.bev.resolution = std::atof(argv[++i]);
-    else if (f == "--seed")
-      a.seed = std::strtoull(argv[++i], nullptr, 10);
-    else
-      usage("unknown option " + f);
+  if (!parser(a).parse(argv)) {
+    a = Args();
+    a.help = true;
   }
-  if (a.cluster != "hdbscan" && a.cluster != "dbscan") usage("--cluster must be hdbscan or dbscan");
   return a;
+}
+
+std::string usage_text() {
+  Args defaults;
+  return parser(defaults).help();
 }
 
 /// Rows of `m` where `keep` is non-zero.
@@ -204,8 +171,13 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Args args = parse(argc, argv);
+  constexpr const char* tool = "rvloss_demo";
   try {
+    const Args args = parse(cli::arguments(argc, argv));
+    if (args.help) {
+      std::fputs(usage_text().c_str(), stdout);
+      return 0;
+    }
     auto t0 = std::chrono::steady_clock::now();
     const Pair p = args.data.empty() ? synthetic(args.seed) : real(args.data);
     std::printf("rvloss demo: %s\n", p.name.c_str());
@@ -265,8 +237,9 @@ int main(int argc, char** argv) {
                   args.png.c_str());
     }
     return 0;
+  } catch (const cli::usage_error& e) {
+    return cli::usage_failure(tool, e);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "rvloss_demo: %s\n", e.what());
-    return 1;
+    return cli::failure(tool, e);
   }
 }

@@ -8,17 +8,13 @@
 // Model: --model cluster (default): one translation per cluster (unclustered points have
 //        their own), the motion model of the paper's pseudo labels; --model point: a free
 //        flow vector per point.
-// Clusters: --cluster hdbscan (default, OpenSceneFlow preset) or dbscan (--eps 0.5 --min-points 5)
-// Options: --iterations N (40)  --lr LR (0.05 m, Adam step)  --k K (10)  --step S (0.01 m)
-//          --threads T (0 = all)  --seed N (1)  --azimuth-steps A (1800, synthetic scene)
-//          --png FILE (flow, rigid and free-form pseudo labels and ground truth at the end)
-//          --check-decrease F: exit 3 unless the last loss <= (1 - F) x the first loss
-//          --check-epe F: exit 3 unless the last dynamic EPE <= (1 - F) x the first one
+// Clusters: --cluster hdbscan (default, OpenSceneFlow preset) or dbscan (--eps, --min-points)
+// Checks: --check-decrease F and --check-epe F exit 3 unless the last loss (dynamic EPE) is at
+//         most (1 - F) x the first. `rvloss_train --help` lists every option with its default.
 
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <exception>
 #include <rvloss/bev.hpp>
 #include <rvloss/npy.hpp>
@@ -26,6 +22,8 @@
 #include <rvloss/synthetic_scene.hpp>
 #include <string>
 #include <vector>
+
+#include "../common/cli.hpp"
 
 namespace {
 
@@ -40,99 +38,58 @@ struct Args {
   int min_points = 5;
   std::uint64_t seed = 1;
   int azimuth_steps = 1800;
-  double check_decrease = -1;
-  double check_epe = -1;
+  double check_decrease = -1;  ///< off when < 0
+  double check_epe = -1;       ///< off when < 0
+  bool help = false;
 };
 
-/// The usage line and every option with its default (from a default Args).
-void print_usage(std::FILE* out) {
-  const Args d;
-  std::fprintf(
-      out,
-      "usage: rvloss_train [--data DIR] [--model cluster|point] [--cluster hdbscan|dbscan]\n"
-      "                    [--eps E] [--min-points M] [--iterations N] [--lr LR] [--k K]\n"
-      "                    [--step S] [--threads T] [--seed N] [--azimuth-steps A] [--png FILE]\n"
-      "                    [--check-decrease F] [--check-epe F] [--help]\n"
-      "Optimises the flow of P0 from zero with RVLoss and Adam; prints the loss and the\n"
-      "end-point error (m, lower is better) on dynamic (>= 0.05 m/frame) and static points.\n"
-      "  --data DIR            real pair laid out like ../shared/data/av2-demo; default: a\n"
-      "                        synthetic scene made in code\n"
-      "  --model M             cluster (one translation per cluster) or point (default %s)\n"
-      "  --cluster C           hdbscan (OpenSceneFlow preset) or dbscan (default %s)\n"
-      "  --eps E               DBSCAN radius in metres (default %g)\n"
-      "  --min-points M        DBSCAN core points (default %d)\n"
-      "  --iterations N        Adam steps (default %d)\n"
-      "  --lr LR               Adam step in metres (default %g)\n"
-      "  --k K                 stage-1 candidates per cluster (default %d)\n"
-      "  --step S              voting step in metres (default %g)\n"
-      "  --threads T           worker threads, 0 = all cores (default %d)\n"
-      "  --seed N              seed of the synthetic scene (default %llu)\n"
-      "  --azimuth-steps A     azimuth resolution of the synthetic scene (default %d)\n"
-      "  --png FILE            flow, pseudo labels and ground truth at the end (default: none)\n"
-      "  --check-decrease F    exit 3 unless the last loss <= (1 - F) x the first (default: off)\n"
-      "  --check-epe F         exit 3 unless the last dynamic EPE <= (1 - F) x the first\n"
-      "                        (default: off)\n"
-      "  --help, -h            this text\n",
-      d.model.c_str(), d.cluster.c_str(), d.eps, d.min_points, d.iterations, d.lr, d.opt.k,
-      d.opt.voting_step, d.opt.num_threads, static_cast<unsigned long long>(d.seed),
-      d.azimuth_steps);
+/// The options of rvloss_train, setting the fields of `a`.
+cli::Parser parser(Args& a) {
+  cli::Parser p("rvloss_train",
+                "Optimises the flow of P0 from zero with RVLoss and Adam; prints the loss and the "
+                "end-point error (m, lower is better) on dynamic (>= 0.05 m/frame) and static "
+                "points.");
+  p.text("--data", "DIR", a.data, "real pair laid out like ../shared/data/av2-demo")
+      .default_text("none: a synthetic scene made in code");
+  p.choice("--model", a.model, {"cluster", "point"},
+           "one translation per cluster, or a free flow vector per point");
+  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
+           "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
+  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
+  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
+  p.integer("--iterations", "N", a.iterations, "Adam steps", 1);
+  p.number("--lr", "LR", a.lr, "Adam step in metres, > 0");
+  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
+  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
+  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  p.integer("--seed", "N", a.seed, "seed of the synthetic scene");
+  p.integer("--azimuth-steps", "A", a.azimuth_steps, "azimuth resolution of the synthetic scene",
+            1);
+  p.text("--png", "FILE", a.png, "flow, pseudo labels and ground truth at the end");
+  p.number("--check-decrease", "F", a.check_decrease,
+           "exit 3 unless the last loss <= (1 - F) x the first")
+      .default_text("off");
+  p.number("--check-epe", "F", a.check_epe,
+           "exit 3 unless the last dynamic EPE <= (1 - F) x the first")
+      .default_text("off");
+  return p;
 }
 
-[[noreturn]] void usage(const std::string& why) {
-  std::fprintf(stderr, "rvloss_train: %s\n", why.c_str());
-  print_usage(stderr);
-  std::exit(2);
-}
-
-Args parse(int argc, char** argv) {
+/// Parses the arguments after the program name; throws cli::usage_error.
+Args parse(const std::vector<std::string>& argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    const std::string f = argv[i];
-    if (f == "--help" || f == "-h") {
-      print_usage(stdout);
-      std::exit(0);
-    }
-    if (i + 1 >= argc) usage("missing value or unknown option " + f);
-    const char* v = argv[++i];
-    if (f == "--data")
-      a.data = v;
-    else if (f == "--png")
-      a.png = v;
-    else if (f == "--model")
-      a.model = v;
-    else if (f == "--cluster")
-      a.cluster = v;
-    else if (f == "--eps")
-      a.eps = std::atof(v);
-    else if (f == "--min-points")
-      a.min_points = std::atoi(v);
-    else if (f == "--iterations")
-      a.iterations = std::atoi(v);
-    else if (f == "--lr")
-      a.lr = std::atof(v);
-    else if (f == "--k")
-      a.opt.k = std::atoi(v);
-    else if (f == "--step")
-      a.opt.voting_step = std::atof(v);
-    else if (f == "--threads")
-      a.opt.num_threads = std::atoi(v);
-    else if (f == "--seed")
-      a.seed = std::strtoull(v, nullptr, 10);
-    else if (f == "--azimuth-steps")
-      a.azimuth_steps = std::atoi(v);
-    else if (f == "--check-decrease")
-      a.check_decrease = std::atof(v);
-    else if (f == "--check-epe")
-      a.check_epe = std::atof(v);
-    else
-      usage("unknown option " + f);
+  if (!parser(a).parse(argv)) {
+    a = Args();
+    a.help = true;
+    return a;
   }
-  if (a.model != "cluster" && a.model != "point") usage("--model must be cluster or point");
-  if (a.cluster != "hdbscan" && a.cluster != "dbscan") usage("--cluster must be hdbscan or dbscan");
-  if (a.iterations < 1) usage("--iterations must be >= 1");
-  if (!(a.lr > 0)) usage("--lr must be > 0");
-  if (a.azimuth_steps < 1) usage("--azimuth-steps must be >= 1");
+  if (!(a.lr > 0)) cli::usage("--lr must be > 0");
   return a;
+}
+
+std::string usage_text() {
+  Args defaults;
+  return parser(defaults).help();
 }
 
 struct Pair {
@@ -204,8 +161,13 @@ struct Adam {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Args args = parse(argc, argv);
+  constexpr const char* tool = "rvloss_train";
   try {
+    const Args args = parse(cli::arguments(argc, argv));
+    if (args.help) {
+      std::fputs(usage_text().c_str(), stdout);
+      return 0;
+    }
     const auto start = std::chrono::steady_clock::now();
     const Pair p = load(args);
     const Eigen::VectorXi c0 = cluster(p.P0, args), c1 = cluster(p.P1, args);
@@ -268,8 +230,9 @@ int main(int argc, char** argv) {
       return 3;
     }
     return 0;
+  } catch (const cli::usage_error& e) {
+    return cli::usage_failure(tool, e);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "rvloss_train: %s\n", e.what());
-    return 1;
+    return cli::failure(tool, e);
   }
 }
