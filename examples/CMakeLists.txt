@@ -27,6 +27,11 @@ if(RVLOSS_BUILD_TESTS)
     add_test(NAME ${tool}_help
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--help" -DRC=0
                      "-DMATCH=usage: rvloss_${tool}@@--threads T .*default 0" -P ${expect})
+    # A bad value: one line naming the option and pointing at --help, exit 2 (common/cli.hpp).
+    add_test(NAME ${tool}_bad_value
+             COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--k@@2.5" -DRC=2
+                     "-DMATCH=^rvloss_${tool}: usage: --k needs an integer in .-2147483648, 2147483647., got '2.5' .--help for the options.\n$"
+                     "-DNO_MATCH=usage: rvloss_" -P ${expect})
   endforeach()
   add_test(NAME demo_synthetic
            COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_demo>@@--threads@@2" -DRC=0
