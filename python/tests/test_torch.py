@@ -288,18 +288,29 @@ def test_batch_does_not_depend_on_threads():
 
 
 def test_batch_samples_run_in_parallel_threads(monkeypatch):
-    seen, lock = set(), threading.Lock()
+    # The first sample's call waits until a second one has started: that happens only when
+    # the samples run at once, in other threads (on a loaded machine one pool thread could
+    # otherwise take every sample before the next thread starts).
+    seen, calls, lock = set(), [], threading.Lock()
+    second, overlapped = threading.Event(), []
     real = rt._core.compute
 
     def spy(*args, **kw):
         with lock:
             seen.add(threading.get_ident())
+            calls.append(None)
+            n = len(calls)
+        if n == 1:
+            overlapped.append(second.wait(timeout=120))
+        elif n == 2:
+            second.set()
         return real(*args, **kw)
 
     monkeypatch.setattr(rt._core, "compute", spy)
     samples = [torch_pair(n, 30 + n) for n in (300, 400, 500)]
     cols = [list(x) for x in zip(*samples)]
     rt.rvloss(*cols, num_threads=3)
+    assert overlapped == [True]
     assert threading.get_ident() not in seen and len(seen) >= 2
 
 
