@@ -14,8 +14,8 @@
 #include <string>
 #include <vector>
 
-#include "rvloss/hdbscan.hpp"
-#include "rvloss/npy.hpp"
+#include "rvloss/cluster/hdbscan.hpp"
+#include "rvloss/io/npy.hpp"
 
 namespace {
 

@@ -9,7 +9,7 @@
 #include <cstdlib>
 #include <map>
 #include <memory>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
 #include <string>
 #include <vector>

@@ -6,8 +6,8 @@
 
 #include <Eigen/Core>
 #include <cstdint>
-#include <rvloss/dbscan.hpp>
-#include <rvloss/synthetic_scene.hpp>
+#include <rvloss/cluster/dbscan.hpp>
+#include <rvloss/synthetic/scene.hpp>
 
 namespace bench {
 

@@ -3,30 +3,33 @@ find_package(doctest REQUIRED)
 set(RVLOSS_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH
     "Folder with the project's shared data (spec/, data/av2-demo/)")
 
+# One binary; the sources mirror include/rvloss/ (tests/<folder>/test_*.cpp), the loss core's at
+# the top.
 add_executable(rvloss_tests
   test_main.cpp
-  test_bev.cpp
-  test_clusters.cpp
   test_compute.cpp
-  test_dbscan.cpp
-  test_grf.cpp
-  test_hdbscan.cpp
-  test_kdtree.cpp
-  test_loss.cpp
-  test_metrics.cpp
-  test_nms.cpp
-  test_npy.cpp
-  test_parallel.cpp
-  test_png.cpp
-  test_points.cpp
   test_refine.cpp
   test_reliability.cpp
-  test_se2.cpp
-  test_selection.cpp
-  test_spatial_order.cpp
-  test_synthetic_scene.cpp
-  test_votes.cpp
-  test_workspace.cpp)
+  test_workspace.cpp
+  ann/test_kdtree.cpp
+  ann/test_spatial_order.cpp
+  cluster/test_dbscan.cpp
+  cluster/test_hdbscan.cpp
+  eval/test_metrics.cpp
+  io/test_npy.cpp
+  io/test_png.cpp
+  points/test_points.cpp
+  synthetic/test_scene.cpp
+  util/test_parallel.cpp
+  viz/test_bev.cpp
+  vote/test_clusters.cpp
+  vote/test_grf.cpp
+  vote/test_loss.cpp
+  vote/test_nms.cpp
+  vote/test_se2.cpp
+  vote/test_selection.cpp
+  vote/test_votes.cpp)
+target_include_directories(rvloss_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # oracle.hpp, ...
 target_link_libraries(rvloss_tests PRIVATE rvloss::rvloss doctest::doctest)
 target_compile_definitions(rvloss_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
 rvloss_warnings(rvloss_tests)

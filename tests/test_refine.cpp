@@ -1,8 +1,8 @@
 #include <doctest/doctest.h>
 
-#include <rvloss/grf.hpp>
+#include <rvloss/ann/spatial_order.hpp>
 #include <rvloss/refine.hpp>
-#include <rvloss/spatial_order.hpp>
+#include <rvloss/vote/grf.hpp>
 #include <vector>
 
 #include "oracle.hpp"

@@ -7,11 +7,11 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <rvloss/ann/spatial_order.hpp>
+#include <rvloss/cluster/dbscan.hpp>
+#include <rvloss/cluster/hdbscan.hpp>
 #include <rvloss/compute.hpp>
-#include <rvloss/dbscan.hpp>
-#include <rvloss/hdbscan.hpp>
 #include <rvloss/refine.hpp>
-#include <rvloss/spatial_order.hpp>
 #include <rvloss/workspace.hpp>
 #include <string>
 #include <vector>

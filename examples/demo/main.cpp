@@ -11,7 +11,7 @@
 //           cluster_selection_epsilon 0.7 m) or --cluster dbscan (--eps E 0.5 m, --min-points M 5)
 // Options: --k K (10)  --step S (0.01 m)  --threads T (0 = all)  --seed N (1)  --forward-only
 //          --png FILE: bird's-eye view of the guidance, refined rigid, refined free-form and
-//          ground-truth flows side by side (rvloss/bev.hpp); --png-resolution R (0.1 m/pixel)
+//          ground-truth flows side by side (rvloss/viz/bev.hpp); --png-resolution R (0.1 m/pixel)
 //          --help: the options with their defaults
 
 #include <algorithm>
@@ -20,10 +20,10 @@
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
-#include <rvloss/bev.hpp>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
-#include <rvloss/synthetic_scene.hpp>
+#include <rvloss/synthetic/scene.hpp>
+#include <rvloss/viz/bev.hpp>
 #include <string>
 
 namespace {

@@ -38,10 +38,10 @@
 #include <exception>
 #include <filesystem>
 #include <fstream>
-#include <rvloss/bev.hpp>
-#include <rvloss/metrics.hpp>
-#include <rvloss/npy.hpp>
+#include <rvloss/eval/metrics.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
+#include <rvloss/viz/bev.hpp>
 #include <sstream>
 #include <stdexcept>
 #include <string>

@@ -20,10 +20,10 @@
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
-#include <rvloss/bev.hpp>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
-#include <rvloss/synthetic_scene.hpp>
+#include <rvloss/synthetic/scene.hpp>
+#include <rvloss/viz/bev.hpp>
 #include <string>
 #include <vector>
 

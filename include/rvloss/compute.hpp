@@ -9,15 +9,15 @@
 #include <type_traits>
 #include <vector>
 
-#include "rvloss/grf.hpp"
-#include "rvloss/kdtree.hpp"
-#include "rvloss/loss.hpp"
+#include "rvloss/ann/kdtree.hpp"
+#include "rvloss/ann/spatial_order.hpp"
 #include "rvloss/options.hpp"
-#include "rvloss/parallel.hpp"
-#include "rvloss/points.hpp"
-#include "rvloss/policy.hpp"
-#include "rvloss/runoff.hpp"
-#include "rvloss/spatial_order.hpp"
+#include "rvloss/points/traits.hpp"
+#include "rvloss/util/parallel.hpp"
+#include "rvloss/vote/grf.hpp"
+#include "rvloss/vote/loss.hpp"
+#include "rvloss/vote/policy.hpp"
+#include "rvloss/vote/runoff.hpp"
 
 namespace rvloss {
 

@@ -1,20 +1,28 @@
 #pragma once
 /// \file rvloss.hpp
-/// Umbrella header: RVLoss (runoff vote loss) for self-supervised LiDAR scene flow.
+/// Umbrella header: RVLoss (runoff vote loss) for self-supervised LiDAR scene flow. It includes
+/// exactly the loss core (compute(), refine(), Workspace and what they are built from: points/,
+/// ann/, vote/, util/) and clustering (cluster/: dbscan(), hdbscan()). The tools are not
+/// included: include them by name (rvloss/io/npy.hpp, rvloss/io/png.hpp,
+/// rvloss/eval/metrics.hpp, rvloss/viz/bev.hpp, rvloss/synthetic/scene.hpp), and the CUDA
+/// backend as rvloss/cuda/rvloss.cuh. docs/design.md shows the layout.
 
-#include "rvloss/clusters.hpp"
+#include "rvloss/ann/kdtree.hpp"
+#include "rvloss/ann/spatial_order.hpp"
+#include "rvloss/cluster/dbscan.hpp"
+#include "rvloss/cluster/hdbscan.hpp"
 #include "rvloss/compute.hpp"
-#include "rvloss/dbscan.hpp"
 #include "rvloss/errors.hpp"
-#include "rvloss/grf.hpp"
-#include "rvloss/hdbscan.hpp"
-#include "rvloss/kdtree.hpp"
-#include "rvloss/loss.hpp"
-#include "rvloss/metrics.hpp"
-#include "rvloss/nms.hpp"
 #include "rvloss/options.hpp"
-#include "rvloss/points.hpp"
-#include "rvloss/policy.hpp"
+#include "rvloss/points/checks.hpp"
+#include "rvloss/points/traits.hpp"
 #include "rvloss/refine.hpp"
-#include "rvloss/votes.hpp"
+#include "rvloss/util/parallel.hpp"
+#include "rvloss/vote/clusters.hpp"
+#include "rvloss/vote/grf.hpp"
+#include "rvloss/vote/loss.hpp"
+#include "rvloss/vote/nms.hpp"
+#include "rvloss/vote/policy.hpp"
+#include "rvloss/vote/runoff.hpp"
+#include "rvloss/vote/votes.hpp"
 #include "rvloss/workspace.hpp"

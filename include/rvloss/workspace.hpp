@@ -6,8 +6,8 @@
 
 #include "rvloss/compute.hpp"
 #include "rvloss/options.hpp"
-#include "rvloss/policy.hpp"
 #include "rvloss/refine.hpp"
+#include "rvloss/vote/policy.hpp"
 
 namespace rvloss {
 

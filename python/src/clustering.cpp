@@ -1,7 +1,7 @@
 // rvloss.hdbscan() and rvloss.dbscan() (rvloss.HDBSCAN is python/rvloss/clustering.py).
 
-#include <rvloss/dbscan.hpp>
-#include <rvloss/hdbscan.hpp>
+#include <rvloss/cluster/dbscan.hpp>
+#include <rvloss/cluster/hdbscan.hpp>
 
 #include "bindings.hpp"
 

@@ -1,7 +1,7 @@
 // rvloss.metrics: evaluate() and Accumulator, the AV2 scene flow metrics of rvloss::metrics.
 
 #include <mutex>
-#include <rvloss/metrics.hpp>
+#include <rvloss/eval/metrics.hpp>
 
 #include "bindings.hpp"
 

@@ -9,11 +9,11 @@
 #include <cstdint>
 #include <fstream>
 #include <limits>
+#include <rvloss/cluster/dbscan.hpp>
 #include <rvloss/cuda/rvloss.cuh>
-#include <rvloss/dbscan.hpp>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
-#include <rvloss/synthetic_scene.hpp>
+#include <rvloss/synthetic/scene.hpp>
 #include <string>
 #include <vector>
 

@@ -9,8 +9,8 @@
 #include <cstdint>
 #include <exception>
 #include <limits>
-#include <rvloss/dbscan.hpp>
-#include <rvloss/hdbscan.hpp>
+#include <rvloss/cluster/dbscan.hpp>
+#include <rvloss/cluster/hdbscan.hpp>
 #include <string>
 #include <vector>
 

@@ -11,7 +11,7 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <string>
 
 #include "fuzz.hpp"

@@ -12,7 +12,7 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>

@@ -21,7 +21,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
 #include <sstream>
 #include <string>

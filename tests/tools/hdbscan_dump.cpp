@@ -14,8 +14,8 @@
 #include <limits>
 #include <string>
 
-#include "rvloss/hdbscan.hpp"
-#include "rvloss/npy.hpp"
+#include "rvloss/cluster/hdbscan.hpp"
+#include "rvloss/io/npy.hpp"
 
 namespace {
 

@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "rvloss/metrics.hpp"
-#include "rvloss/npy.hpp"
+#include "rvloss/eval/metrics.hpp"
+#include "rvloss/io/npy.hpp"
 
 int main(int argc, char** argv) {
   namespace npy = rvloss::npy;

@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "rvloss/png.hpp"
+#include "rvloss/io/png.hpp"
 
 int main(int argc, char** argv) {
   if (argc < 5 || argc > 7) {

@@ -15,7 +15,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
-#include <rvloss/npy.hpp>
+#include <rvloss/io/npy.hpp>
 #include <rvloss/rvloss.hpp>
 #include <string>
 

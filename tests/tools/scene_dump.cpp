@@ -13,8 +13,8 @@
 #include <filesystem>
 #include <string>
 
-#include "rvloss/npy.hpp"
-#include "rvloss/synthetic_scene.hpp"
+#include "rvloss/io/npy.hpp"
+#include "rvloss/synthetic/scene.hpp"
 
 int main(int argc, char** argv) {
   if (argc != 3 && argc != 4) {

@@ -32,15 +32,15 @@
 #include <vector>
 
 #include "rvloss/compute.hpp"
-#include "rvloss/cuda/config.cuh"
-#include "rvloss/cuda/grid.cuh"
-#include "rvloss/cuda/loss.cuh"
-#include "rvloss/cuda/memory.cuh"
-#include "rvloss/cuda/runoff.cuh"
+#include "rvloss/cuda/detail/config.cuh"
+#include "rvloss/cuda/detail/grid.cuh"
+#include "rvloss/cuda/detail/loss.cuh"
+#include "rvloss/cuda/detail/memory.cuh"
+#include "rvloss/cuda/detail/runoff.cuh"
 #include "rvloss/errors.hpp"
 #include "rvloss/options.hpp"
 #include "rvloss/refine.hpp"
-#include "rvloss/votes.hpp"
+#include "rvloss/vote/votes.hpp"
 
 namespace rvloss {
 namespace cuda {

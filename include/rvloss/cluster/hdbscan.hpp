@@ -1,0 +1,1022 @@
+#pragma once
+/// \file hdbscan.hpp
+/// rvloss::hdbscan(): HDBSCAN clustering of a 3-D cloud with the semantics of the Python
+/// `hdbscan` package (scikit-learn-contrib, 0.8.x) run with `metric='euclidean'` and an exact
+/// minimum spanning tree.
+///
+/// Definitions (as in the package):
+/// - core distance of point i: distance to its `min_samples`-th nearest *other* point, i.e. the
+///   last of the `min_samples + 1` nearest neighbours when the point itself is counted first
+///   (duplicates count);
+/// - mutual reachability: `max(core_i, core_j, |p_i - p_j| / alpha)` (the package's `generic`
+///   and `prims_kdtree` definition; its `best`/`boruvka_kdtree` paths ignore `alpha`);
+/// - exact minimum spanning tree of the mutual reachability graph, single-linkage tree, tree
+///   condensed with `min_cluster_size`, stability `sum (lambda - lambda_birth) * size` with
+///   `lambda = 1 / distance`, then excess-of-mass or leaf selection, `cluster_selection_epsilon`
+///   and `allow_single_cluster` exactly as the package applies them.
+///
+/// Algorithm: one KD-tree (bounding box, smallest core distance and smallest index per node)
+/// gives the core distances (k-nearest search that skips boxes no closer than the current k-th,
+/// so duplicate points cost nothing) and then runs a Boruvka over mutual reachability: each
+/// component finds its lightest edge to another component, pruning subtrees by box distance,
+/// core distance, component membership and index; points remember their lightest edge while
+/// it stays valid. Edges are ordered by (weight, smaller index, larger index), which makes the
+/// tree unique, so results do not depend on `num_threads`. Memory is O(#P x min_samples),
+/// with #P x (min_samples + 1) at most 2^27 (kMaxNeighbourEntries).
+/// Coordinates are used in double precision (the package converts to float64 as well).
+///
+/// Ties: every edge inside a point's core distance weighs that core distance, so equal weights
+/// are common, and the package's output depends on the order in which its MST code meets them
+/// (its own `boruvka_kdtree` and `prims_kdtree` disagree on small clusters). Labels therefore
+/// match the package up to such ties: on the AV2 demo sweeps with opensceneflow() the adjusted
+/// Rand index against either is >= 0.9999 (scripts/hdbscan_parity.py). Given the package's
+/// single-linkage tree, everything after it (condensing, stabilities, selection, labels,
+/// probabilities, persistence) reproduces the package exactly.
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <numeric>
+#include <utility>
+#include <vector>
+
+#include "rvloss/errors.hpp"
+#include "rvloss/points/checks.hpp"
+#include "rvloss/points/traits.hpp"
+#include "rvloss/util/parallel.hpp"
+
+namespace rvloss {
+
+/// How flat clusters are read off the condensed tree (the package's `cluster_selection_method`).
+enum class ClusterSelection {
+  eom,  ///< excess of mass: the most stable non-overlapping clusters
+  leaf  ///< the leaves of the condensed cluster tree (finer, more homogeneous clusters)
+};
+
+/// Parameters of rvloss::hdbscan(), with the meaning and defaults of `hdbscan.HDBSCAN`.
+struct HdbscanParams {
+  /// Smallest group of points that counts as a cluster (>= 2).
+  int min_cluster_size = 5;
+  /// Neighbourhood size of the core distance (>= 0); 0 means `min_cluster_size` (the package's
+  /// `None`). Clamped to #P - 1 like the package does.
+  int min_samples = 0;
+  /// Distance (metres) below which clusters are not split (>= 0; 0 = off).
+  double cluster_selection_epsilon = 0.0;
+  /// Distance scaling of mutual reachability (> 0).
+  double alpha = 1.0;
+  /// Excess of mass (default) or leaf selection.
+  ClusterSelection cluster_selection_method = ClusterSelection::eom;
+  /// Let excess of mass return the whole cloud as one cluster.
+  bool allow_single_cluster = false;
+  /// Worker threads (0 = all cores); the result does not depend on it.
+  int num_threads = 0;
+
+  /// OpenSceneFlow's / SeFlow's preprocessing settings: `min_cluster_size = 20`,
+  /// `cluster_selection_epsilon = 0.7`, everything else default (`alpha = 1`).
+  static HdbscanParams opensceneflow() {
+    HdbscanParams p;
+    p.min_cluster_size = 20;
+    p.cluster_selection_epsilon = 0.7;
+    return p;
+  }
+
+  /// The settings OpenSceneFlow lists for its `cluster` field: opensceneflow() with
+  /// `alpha = 1.1`. Note: the Python package's default algorithm (`best`, which is
+  /// `boruvka_kdtree` in 3-D) does not pass `alpha` on, so Python output made with these
+  /// settings and the default algorithm equals opensceneflow(); this preset applies `alpha`.
+  static HdbscanParams opensceneflow_cluster() {
+    HdbscanParams p = opensceneflow();
+    p.alpha = 1.1;
+    return p;
+  }
+};
+
+/// The condensed tree in the package's layout: one row per edge, `parent` and `child` are node
+/// ids (points 0..#P-1, clusters from #P; the root is #P), `lambda` is 1 / distance at which
+/// the child leaves the parent (inf at distance 0), `child_size` the child's number of points.
+struct HdbscanCondensedTree {
+  Eigen::VectorXi parent;      ///< #R
+  Eigen::VectorXi child;       ///< #R
+  Eigen::VectorXd lambda;      ///< #R
+  Eigen::VectorXi child_size;  ///< #R
+};
+
+/// Everything rvloss::hdbscan_full() returns.
+struct HdbscanResult {
+  /// #P labels: -1 noise, clusters 0..num_clusters-1 in the package's order (by condensed-tree
+  /// id, i.e. breadth-first order of the single-linkage tree).
+  Eigen::VectorXi labels;
+  /// #P membership strengths in [0, 1] (the package's `probabilities_`); 0 for noise.
+  Eigen::VectorXd probabilities;
+  /// #C per-cluster persistence scores (the package's `cluster_persistence_`).
+  Eigen::VectorXd cluster_persistence;
+  /// Number of clusters #C. As in the package, the whole cloud selected as one cluster
+  /// (allow_single_cluster) may label no point when cluster_selection_epsilon leaves every
+  /// point below it.
+  int num_clusters = 0;
+  /// The condensed tree the clusters were selected from.
+  HdbscanCondensedTree condensed_tree;
+};
+
+namespace detail {
+namespace hdb {
+
+using u32 = std::uint32_t;
+constexpr u32 kNone = std::numeric_limits<u32>::max();
+
+/// Bound on #P x (min_samples + 1), the core-distance step's neighbour lists (and its time).
+constexpr std::uint64_t kMaxNeighbourEntries = std::uint64_t{1} << 27;
+
+/// Total order on edges: weight, then smaller and larger original point index.
+struct Key {
+  double w = std::numeric_limits<double>::infinity();
+  u32 lo = kNone;
+  u32 hi = kNone;
+};
+
+inline bool operator<(const Key& a, const Key& b) {
+  if (a.w != b.w) return a.w < b.w;
+  if (a.lo != b.lo) return a.lo < b.lo;
+  return a.hi < b.hi;
+}
+
+inline Key make_key(double w, u32 i, u32 j) {
+  return i < j ? Key{w, i, j} : Key{w, j, i};
+}
+
+/// MST edge between original indices `a` (the side that chose it) and `b`.
+struct MstEdge {
+  u32 a;
+  u32 b;
+  double w;
+};
+
+/// Mutual reachability of two points whose distance is `d`.
+inline double mutual_reachability(double core_a, double core_b, double d, double alpha) {
+  if (alpha != 1.0) d /= alpha;
+  return std::max(std::max(core_a, core_b), d);
+}
+
+/// `(n, 3)` row-major double copy of a cloud.
+template <class Cloud>
+std::vector<double> packed_xyz(const Cloud& points) {
+  const Eigen::Index n = traits::size(points);
+  std::vector<double> xyz(static_cast<std::size_t>(3 * n));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const auto p = traits::point(points, i);
+    for (int a = 0; a < 3; ++a) xyz[static_cast<std::size_t>(3 * i + a)] = double(p[a]);
+  }
+  return xyz;
+}
+
+inline double squared_distance(const double* a, const double* b) {
+  double d = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    const double t = a[k] - b[k];
+    d += t * t;
+  }
+  return d;
+}
+
+/// Per point (tree position): the lightest edge to its own k-nearest-neighbour list (`key`,
+/// `sink`; kNone when the list is only itself) and whether that is provably its lightest edge.
+struct Seeds {
+  std::vector<Key> key;
+  std::vector<u32> sink;
+  std::vector<char> exact;
+};
+
+/// KD-tree over the points in tree order, with per-node bounding box, smallest core distance,
+/// smallest original index and (per Boruvka round) the component all its points share.
+class MrTree {
+ public:
+  struct Node {
+    double lo[3];
+    double hi[3];
+    double min_core;
+    u32 begin;
+    u32 end;
+    u32 right;  ///< right child (left child is this node + 1); kNone for a leaf
+    u32 min_orig;
+    u32 comp;  ///< shared component of all points, or kNone
+  };
+
+  /// Indexes the `(n, 3)` row-major coordinates `xyz`; call core_distances() before search().
+  MrTree(const std::vector<double>& xyz, double alpha, u32 leaf_size = 16)
+      : alpha_(alpha), leaf_size_(std::max<u32>(leaf_size, 1)) {
+    const auto n = static_cast<u32>(xyz.size() / 3);
+    orig_.resize(n);
+    std::iota(orig_.begin(), orig_.end(), u32{0});
+    nodes_.reserve(2 * (std::size_t{n} / leaf_size_ + 1));
+    if (n > 0) build(xyz, 0, n);
+    xyz_.resize(3 * std::size_t{n});
+    for (u32 p = 0; p < n; ++p) {
+      const u32 o = orig_[p];
+      for (std::size_t a = 0; a < 3; ++a)
+        xyz_[3 * std::size_t{p} + a] = xyz[3 * std::size_t{o} + a];
+    }
+  }
+
+  /// Core distances: distance to the `k`-th nearest point, the point itself counted
+  /// (2 <= k <= #P). Returns the neighbour seeds of every point (see Seeds).
+  Seeds core_distances(std::size_t k, int threads) {
+    const u32 n = size();
+    core_.assign(n, 0.0);
+    std::vector<u32> lists(std::size_t{n} * k);
+    std::vector<char> complete(n, 0);
+    // k + 1 neighbours: the last tells whether a tie at the k-th was cut off.
+    parallel_for(n, threads, 512, [&](std::size_t b, std::size_t e, int) {
+      std::vector<std::pair<double, u32>> best, stack;
+      for (std::size_t i = b; i < e; ++i) {
+        const auto q = static_cast<u32>(i);
+        nearest(q, k + 1, best, stack);
+        core_[q] = std::sqrt(best[k - 1].first);
+        complete[q] = best.size() <= k || std::sqrt(best[k].first) > core_[q];
+        for (std::size_t t = 0; t < k; ++t) lists[i * k + t] = best[t].second;
+      }
+    });
+    for (std::size_t i = nodes_.size(); i-- > 0;) {
+      Node& nd = nodes_[i];
+      if (nd.right == kNone) {
+        nd.min_core = std::numeric_limits<double>::infinity();
+        for (u32 p = nd.begin; p < nd.end; ++p) nd.min_core = std::min(nd.min_core, core_[p]);
+      } else {
+        nd.min_core = std::min(nodes_[i + 1].min_core, nodes_[nd.right].min_core);
+      }
+    }
+    Seeds s;
+    s.key.resize(n);
+    s.sink.assign(n, kNone);
+    s.exact.assign(n, 0);
+    parallel_for(n, threads, 1024, [&](std::size_t b, std::size_t e, int) {
+      for (std::size_t i = b; i < e; ++i) {
+        const auto q = static_cast<u32>(i);
+        for (std::size_t t = 0; t < k; ++t) {
+          const u32 j = lists[i * k + t];
+          if (j == q) continue;
+          const double d = std::sqrt(squared_distance(&xyz_[3 * i], &xyz_[3 * std::size_t{j}]));
+          const Key key =
+              make_key(mutual_reachability(core_[q], core_[j], d, alpha_), orig_[q], orig_[j]);
+          if (key < s.key[i]) {
+            s.key[i] = key;
+            s.sink[i] = j;
+          }
+        }
+        // Outside a complete list every point is farther than core[q] (and alpha <= 1 keeps
+        // its mutual reachability above core[q]), so an edge of weight core[q] is lightest.
+        s.exact[i] = complete[i] && alpha_ <= 1.0 && s.sink[i] != kNone && s.key[i].w == core_[q];
+      }
+    });
+    return s;
+  }
+
+  u32 size() const { return static_cast<u32>(orig_.size()); }
+  u32 orig(u32 p) const { return orig_[p]; }
+  double core(u32 p) const { return core_[p]; }
+
+  /// Recomputes the shared component of every node from `comp` (indexed by tree position).
+  void set_components(const std::vector<u32>& comp) {
+    for (std::size_t i = nodes_.size(); i-- > 0;) {
+      Node& nd = nodes_[i];
+      if (nd.right == kNone) {
+        u32 c = comp[nd.begin];
+        for (u32 p = nd.begin + 1; p < nd.end && c != kNone; ++p)
+          if (comp[p] != c) c = kNone;
+        nd.comp = c;
+      } else {
+        const u32 c = nodes_[i + 1].comp;
+        nd.comp = c == nodes_[nd.right].comp ? c : kNone;
+      }
+    }
+  }
+
+  /// Lightest edge from tree position `q` to a point outside component `comp[q]` that is
+  /// lighter than `best`: updates `best` and returns the other end, or kNone if there is none.
+  u32 search(u32 q, const std::vector<u32>& comp, Key& best,
+             std::vector<std::pair<double, u32>>& stack) const {
+    const u32 cq = comp[q];
+    const double core_q = core_[q];
+    const u32 oq = orig_[q];
+    const double* xq = &xyz_[3 * std::size_t{q}];
+    u32 found = kNone;
+    if (core_q > best.w || nodes_[0].comp == cq) return found;
+    // Squared distances above `far` give a weight above best.w whatever the rounding.
+    double far = far_squared(best.w);
+    stack.clear();
+    stack.emplace_back(lower_bound(nodes_[0], xq, core_q), 0);
+    while (!stack.empty()) {
+      const auto [lb, id] = stack.back();
+      stack.pop_back();
+      const Node& nd = nodes_[id];
+      if (prune(nd, lb, oq, cq, best)) continue;
+      if (nd.right == kNone) {
+        for (u32 p = nd.begin; p < nd.end; ++p) {
+          if (comp[p] == cq) continue;
+          const double core_p = core_[p];
+          if (core_p > best.w) continue;
+          const double d2 = squared_distance(xq, &xyz_[3 * std::size_t{p}]);
+          if (d2 > far) continue;
+          const double w = mutual_reachability(core_q, core_p, std::sqrt(d2), alpha_);
+          if (w > best.w) continue;
+          const Key k = make_key(w, oq, orig_[p]);
+          if (k < best) {
+            best = k;
+            found = p;
+            far = far_squared(best.w);
+          }
+        }
+        continue;
+      }
+      const u32 l = id + 1, r = nd.right;
+      const Node& nl = nodes_[l];
+      const Node& nr = nodes_[r];
+      const bool use_l = nl.comp != cq && nl.min_core <= best.w;
+      const bool use_r = nr.comp != cq && nr.min_core <= best.w;
+      const double lb_l = use_l ? lower_bound(nl, xq, core_q) : 0.0;
+      const double lb_r = use_r ? lower_bound(nr, xq, core_q) : 0.0;
+      if (use_l && use_r) {
+        // Push the farther child first so the nearer one is searched first.
+        if (lb_l < lb_r || (lb_l == lb_r && nl.min_orig <= nr.min_orig)) {
+          stack.emplace_back(lb_r, r);
+          stack.emplace_back(lb_l, l);
+        } else {
+          stack.emplace_back(lb_l, l);
+          stack.emplace_back(lb_r, r);
+        }
+      } else if (use_l) {
+        stack.emplace_back(lb_l, l);
+      } else if (use_r) {
+        stack.emplace_back(lb_r, r);
+      }
+    }
+    return found;
+  }
+
+ private:
+  /// The `count` nearest points to tree position `q` (itself included) as (squared distance,
+  /// position), closest first. Ties at the last place are cut off arbitrarily, but the
+  /// distances are exact: boxes no closer than the current last are skipped.
+  void nearest(u32 q, std::size_t count, std::vector<std::pair<double, u32>>& best,
+               std::vector<std::pair<double, u32>>& stack) const {
+    const double* xq = &xyz_[3 * std::size_t{q}];
+    best.clear();
+    stack.clear();
+    double worst = std::numeric_limits<double>::infinity();  // last distance once full
+    u32 id = 0;
+    for (;;) {
+      const Node& nd = nodes_[id];
+      if (nd.right == kNone) {
+        for (u32 p = nd.begin; p < nd.end; ++p) {
+          const double d2 = squared_distance(xq, &xyz_[3 * std::size_t{p}]);
+          if (!(d2 < worst)) continue;
+          if (best.size() == count) best.pop_back();
+          std::size_t at = best.size();
+          best.emplace_back();
+          for (; at > 0 && best[at - 1].first > d2; --at) best[at] = best[at - 1];
+          best[at] = {d2, p};
+          if (best.size() == count) worst = best.back().first;
+        }
+      } else {
+        const u32 l = id + 1, r = nd.right;
+        const double bl = box_squared(nodes_[l], xq), br = box_squared(nodes_[r], xq);
+        const bool left_first = bl <= br;
+        const double near = left_first ? bl : br, far = left_first ? br : bl;
+        if (far < worst) stack.emplace_back(far, left_first ? r : l);
+        if (near < worst) {
+          id = left_first ? l : r;
+          continue;
+        }
+      }
+      for (;;) {
+        if (stack.empty()) return;
+        const auto [box, next] = stack.back();
+        stack.pop_back();
+        if (box < worst) {
+          id = next;
+          break;
+        }
+      }
+    }
+  }
+
+  /// Squared distance beyond which `sqrt(d2) / alpha` surely exceeds `w` (inf for inf).
+  double far_squared(double w) const {
+    const double r = w * alpha_;
+    return r * r * (1.0 + 1e-12);
+  }
+
+  /// Squared distance from `x` to the node's box; never above that to a point inside.
+  static double box_squared(const Node& nd, const double* x) {
+    double d2 = 0.0;
+    for (int a = 0; a < 3; ++a) {
+      double t = 0.0;
+      if (x[a] < nd.lo[a])
+        t = nd.lo[a] - x[a];
+      else if (x[a] > nd.hi[a])
+        t = x[a] - nd.hi[a];
+      d2 += t * t;
+    }
+    return d2;
+  }
+
+  /// Lower bound on the mutual reachability from a point at `x` (core `core_q`) to the node.
+  double lower_bound(const Node& nd, const double* x, double core_q) const {
+    return mutual_reachability(core_q, nd.min_core, std::sqrt(box_squared(nd, x)), alpha_);
+  }
+
+  static bool prune(const Node& nd, double lb, u32 oq, u32 cq, const Key& best) {
+    if (nd.comp == cq || lb > best.w) return true;
+    return lb == best.w && !(make_key(lb, oq, nd.min_orig) < best);
+  }
+
+  void build(const std::vector<double>& xyz, u32 b, u32 e) {
+    const auto id = static_cast<u32>(nodes_.size());
+    nodes_.emplace_back();
+    {
+      Node& nd = nodes_.back();
+      nd.begin = b;
+      nd.end = e;
+      nd.right = kNone;
+      nd.comp = kNone;
+      nd.min_orig = kNone;
+      for (int a = 0; a < 3; ++a) {
+        nd.lo[a] = std::numeric_limits<double>::infinity();
+        nd.hi[a] = -std::numeric_limits<double>::infinity();
+      }
+      for (u32 p = b; p < e; ++p) {
+        const u32 o = orig_[p];
+        nd.min_orig = std::min(nd.min_orig, o);
+        for (std::size_t a = 0; a < 3; ++a) {
+          nd.lo[a] = std::min(nd.lo[a], xyz[3 * std::size_t{o} + a]);
+          nd.hi[a] = std::max(nd.hi[a], xyz[3 * std::size_t{o} + a]);
+        }
+      }
+    }
+    if (e - b <= leaf_size_) return;
+    std::size_t dim = 0;
+    double extent = -1.0;
+    for (std::size_t a = 0; a < 3; ++a) {
+      const double ex = nodes_[id].hi[a] - nodes_[id].lo[a];
+      if (ex > extent) {
+        extent = ex;
+        dim = a;
+      }
+    }
+    const u32 mid = b + (e - b) / 2;
+    std::nth_element(orig_.begin() + b, orig_.begin() + mid, orig_.begin() + e, [&](u32 i, u32 j) {
+      const double xi = xyz[3 * std::size_t{i} + dim];
+      const double xj = xyz[3 * std::size_t{j} + dim];
+      return xi < xj || (xi == xj && i < j);
+    });
+    build(xyz, b, mid);
+    const auto right = static_cast<u32>(nodes_.size());
+    nodes_[id].right = right;
+    build(xyz, mid, e);
+  }
+
+  double alpha_;
+  u32 leaf_size_;
+  std::vector<Node> nodes_;
+  std::vector<u32> orig_;
+  std::vector<double> xyz_;
+  std::vector<double> core_;
+};
+
+/// Union-find with path halving and union by size.
+class DisjointSets {
+ public:
+  explicit DisjointSets(u32 n) : parent_(n), size_(n, 1) {
+    std::iota(parent_.begin(), parent_.end(), u32{0});
+  }
+  u32 find(u32 x) {
+    while (parent_[x] != x) {
+      parent_[x] = parent_[parent_[x]];
+      x = parent_[x];
+    }
+    return x;
+  }
+  bool unite(u32 a, u32 b) {
+    a = find(a);
+    b = find(b);
+    if (a == b) return false;
+    if (size_[a] < size_[b]) std::swap(a, b);
+    parent_[b] = a;
+    size_[a] += size_[b];
+    return true;
+  }
+
+ private:
+  std::vector<u32> parent_;
+  std::vector<u32> size_;
+};
+
+/// Exact minimum spanning tree of the mutual reachability graph (Boruvka on `tree`, seeded
+/// with `seeds`), edges in original indices, sorted by (weight, smaller index, larger index).
+inline std::vector<MstEdge> boruvka_mst(MrTree& tree, const Seeds& seeds, int threads) {
+  const u32 n = tree.size();
+  std::vector<MstEdge> mst;
+  if (n < 2) return mst;
+  mst.reserve(n - 1);
+
+  // Tree positions by ascending core distance: a component scans its points in this order and
+  // stops at the first whose core distance exceeds its best edge.
+  std::vector<u32> by_core(n);
+  std::iota(by_core.begin(), by_core.end(), u32{0});
+  std::sort(by_core.begin(), by_core.end(), [&](u32 i, u32 j) {
+    const double ci = tree.core(i), cj = tree.core(j);
+    return ci < cj || (ci == cj && tree.orig(i) < tree.orig(j));
+  });
+
+  DisjointSets sets(n);
+  std::vector<u32> comp(n);
+  std::iota(comp.begin(), comp.end(), u32{0});
+  tree.set_components(comp);
+
+  // Per point: its exact lightest outgoing edge while the other end stays foreign (`sink`),
+  // else a lower bound on it (`floor`). Both stay valid as components grow.
+  std::vector<u32> sink(n, kNone);
+  std::vector<Key> cached(n);
+  std::vector<Key> floor(n, Key{-std::numeric_limits<double>::infinity(), 0, 0});
+  for (u32 p = 0; p < n; ++p) {
+    if (seeds.exact[p]) {
+      sink[p] = seeds.sink[p];
+      cached[p] = seeds.key[p];
+    }
+  }
+
+  struct Choice {
+    Key key;
+    u32 src;
+    u32 dst;
+  };
+  std::vector<Choice> choice, part;
+  std::vector<u32> dense(n, kNone), start, members(n), fill;
+  using Stack = std::vector<std::pair<double, u32>>;
+
+  // Drops cached edges that no longer leave the component; returns the lightest that does.
+  auto validated = [&](const u32* first, const u32* last, Choice ch) {
+    for (const u32* it = first; it != last; ++it) {
+      const u32 p = *it;
+      if (sink[p] == kNone) continue;
+      if (comp[sink[p]] != comp[p]) {
+        if (cached[p] < ch.key) ch = Choice{cached[p], p, sink[p]};
+      } else {
+        floor[p] = cached[p];
+        sink[p] = kNone;
+      }
+    }
+    return ch;
+  };
+  // Searches the points of [first, last) (ascending core) for edges lighter than `ch`.
+  auto scan = [&](const u32* first, const u32* last, Choice& ch, Stack& stack) {
+    for (const u32* it = first; it != last; ++it) {
+      const u32 p = *it;
+      if (tree.core(p) > ch.key.w) break;
+      if (sink[p] != kNone || !(floor[p] < ch.key)) continue;
+      const u32 s = tree.search(p, comp, ch.key, stack);
+      if (s != kNone) {
+        ch.src = p;
+        ch.dst = s;
+        sink[p] = s;
+        cached[p] = ch.key;
+      } else {
+        floor[p] = ch.key;
+      }
+    }
+  };
+
+  for (bool first_round = true; mst.size() + 1 < n; first_round = false) {
+    // Group points by component, each group in ascending core order.
+    u32 num = 0;
+    for (u32 p : by_core)
+      if (dense[comp[p]] == kNone) dense[comp[p]] = num++;
+    start.assign(std::size_t{num} + 1, 0);
+    for (u32 p = 0; p < n; ++p) ++start[dense[comp[p]] + 1];
+    for (u32 c = 0; c < num; ++c) start[c + 1] += start[c];
+    fill.assign(start.begin(), start.end() - 1);
+    for (u32 p : by_core) members[fill[dense[comp[p]]]++] = p;
+    choice.assign(num, Choice{Key{}, kNone, kNone});
+    if (first_round) {
+      for (u32 c = 0; c < num; ++c) {
+        const u32 p = members[start[c]];
+        if (seeds.sink[p] != kNone) choice[c] = Choice{seeds.key[p], p, seeds.sink[p]};
+      }
+    }
+
+    // All components but the largest, each by one thread.
+    u32 largest = 0;
+    for (u32 c = 1; c < num; ++c)
+      if (start[c + 1] - start[c] > start[largest + 1] - start[largest]) largest = c;
+    parallel_for(num, threads, 16, [&](std::size_t cb, std::size_t ce, int) {
+      Stack stack;
+      stack.reserve(64);
+      for (std::size_t c = cb; c < ce; ++c) {
+        if (c == largest) continue;
+        const u32* first = &members[start[c]];
+        const u32* last = &members[start[c + 1]];
+        choice[c] = validated(first, last, choice[c]);
+        scan(first, last, choice[c], stack);
+      }
+    });
+    // The largest, bounded by the lightest edge the others found into it (often its answer),
+    // its points split into fixed chunks searched in parallel.
+    {
+      Choice& big = choice[largest];
+      const u32 big_comp = comp[members[start[largest]]];
+      for (u32 c = 0; c < num; ++c) {
+        const Choice& ch = choice[c];
+        if (c != largest && ch.src != kNone && comp[ch.dst] == big_comp && ch.key < big.key)
+          big = Choice{ch.key, ch.dst, ch.src};
+      }
+      const u32* first = &members[start[largest]];
+      const std::size_t m = start[largest + 1] - start[largest];
+      big = validated(first, first + m, big);
+      constexpr std::size_t kChunk = 512;
+      part.assign((m + kChunk - 1) / kChunk, big);
+      parallel_for(m, threads, kChunk, [&](std::size_t b, std::size_t e, int) {
+        Stack stack;
+        stack.reserve(64);
+        scan(first + b, first + e, part[b / kChunk], stack);
+      });
+      for (const Choice& ch : part)
+        if (ch.key < big.key) big = ch;
+    }
+
+    std::sort(choice.begin(), choice.end(),
+              [](const Choice& a, const Choice& b) { return a.key < b.key; });
+    for (const Choice& ch : choice) {
+      if (ch.src == kNone) continue;
+      if (sets.unite(ch.src, ch.dst))
+        mst.push_back({tree.orig(ch.src), tree.orig(ch.dst), ch.key.w});
+    }
+    for (u32 p = 0; p < n; ++p) {
+      dense[comp[p]] = kNone;
+      comp[p] = sets.find(p);
+    }
+    tree.set_components(comp);
+  }
+  std::sort(mst.begin(), mst.end(), [](const MstEdge& x, const MstEdge& y) {
+    return make_key(x.w, x.a, x.b) < make_key(y.w, y.a, y.b);
+  });
+  return mst;
+}
+
+/// Throws rvloss::invalid_argument naming the first out-of-range field of `params`.
+inline void check_params(const HdbscanParams& params) {
+  require(params.min_cluster_size >= 2, "min_cluster_size", "must be >= 2, got ",
+          params.min_cluster_size);
+  require(params.min_samples >= 0, "min_samples", "must be >= 0 (0 = min_cluster_size), got ",
+          params.min_samples);
+  require(params.cluster_selection_epsilon >= 0.0, "cluster_selection_epsilon",
+          "must be >= 0, got ", params.cluster_selection_epsilon);
+  require(params.alpha > 0.0, "alpha", "must be > 0, got ", params.alpha);
+  require(params.cluster_selection_method == ClusterSelection::eom ||
+              params.cluster_selection_method == ClusterSelection::leaf,
+          "cluster_selection_method", "must be eom or leaf");
+  require(params.num_threads >= 0, "num_threads", "must be >= 0, got ", params.num_threads);
+}
+
+/// The package's effective `min_samples` for `n` points (checks n >= 2).
+inline int effective_min_samples(const HdbscanParams& params, Eigen::Index n) {
+  require(n >= 2, "points", "HDBSCAN needs at least 2 points, got ", n);
+  require(n <= std::numeric_limits<int>::max() / 2, "points", "too many points: ", n);
+  const int ms = params.min_samples == 0 ? params.min_cluster_size : params.min_samples;
+  return static_cast<int>(std::max<Eigen::Index>(1, std::min<Eigen::Index>(n - 1, ms)));
+}
+
+/// Validated cloud -> sorted MST of its mutual reachability graph.
+template <class Cloud>
+std::vector<MstEdge> hdbscan_mst(const Cloud& points, const HdbscanParams& params) {
+  check_params(params);
+  // Coordinates are used in double: beyond the double limit squared distances overflow.
+  check_magnitude<double>(check_cloud(points, "points"), "points");
+  const int ms = effective_min_samples(params, traits::size(points));
+  const auto entries =
+      static_cast<std::uint64_t>(traits::size(points)) * (static_cast<std::uint64_t>(ms) + 1);
+  require(entries <= kMaxNeighbourEntries, "min_samples", "#P x (min_samples + 1) = ", entries,
+          " neighbour entries (effective min_samples ", ms, ") exceed the bound of ",
+          kMaxNeighbourEntries, " (4 bytes each); lower min_samples or min_cluster_size");
+  const std::vector<double> xyz = packed_xyz(points);
+  MrTree tree(xyz, params.alpha);
+  const Seeds seeds = tree.core_distances(static_cast<std::size_t>(ms) + 1, params.num_threads);
+  return boruvka_mst(tree, seeds, params.num_threads);
+}
+
+/// Single-linkage merges (the package's `label()` output) from the sorted MST.
+struct SingleLinkage {
+  std::vector<u32> left;
+  std::vector<u32> right;
+  std::vector<double> dist;
+  std::vector<u32> size;
+};
+
+inline SingleLinkage single_linkage(const std::vector<MstEdge>& mst, u32 n) {
+  SingleLinkage sl;
+  const std::size_t m = mst.size();
+  sl.left.resize(m);
+  sl.right.resize(m);
+  sl.dist.resize(m);
+  sl.size.resize(m);
+  std::vector<u32> parent(std::size_t{n} + m, kNone);
+  std::vector<u32> size(std::size_t{n} + m, 1);
+  auto find = [&](u32 x) {
+    u32 r = x;
+    while (parent[r] != kNone) r = parent[r];
+    while (parent[x] != kNone) {
+      const u32 up = parent[x];
+      parent[x] = r;
+      x = up;
+    }
+    return r;
+  };
+  for (std::size_t i = 0; i < m; ++i) {
+    const u32 a = find(mst[i].a), b = find(mst[i].b);
+    const auto node = static_cast<u32>(n + i);
+    sl.left[i] = a;
+    sl.right[i] = b;
+    sl.dist[i] = mst[i].w;
+    sl.size[i] = size[node] = size[a] + size[b];
+    parent[a] = parent[b] = node;
+  }
+  return sl;
+}
+
+/// Condensed tree in the package's row order, with cluster ids relative to the root (0).
+struct Condensed {
+  std::vector<u32> parent;  ///< cluster id - n
+  std::vector<u32> child;   ///< point index, or n + cluster id
+  std::vector<double> lambda;
+  std::vector<u32> size;
+  u32 num_clusters = 1;
+};
+
+inline Condensed condense(const SingleLinkage& sl, u32 n, u32 min_cluster_size) {
+  Condensed ct;
+  const u32 root = 2 * n - 2;
+  std::vector<u32> relabel(std::size_t{root} + 1, 0);
+  std::vector<u32> queue, sub;
+  queue.reserve(n);
+  queue.push_back(root);
+  ct.parent.reserve(2 * std::size_t{n});
+  ct.child.reserve(2 * std::size_t{n});
+  ct.lambda.reserve(2 * std::size_t{n});
+  ct.size.reserve(2 * std::size_t{n});
+  auto row = [&](u32 parent, u32 child, double lambda, u32 size) {
+    ct.parent.push_back(parent);
+    ct.child.push_back(child);
+    ct.lambda.push_back(lambda);
+    ct.size.push_back(size);
+  };
+  auto count = [&](u32 node) { return node >= n ? sl.size[node - n] : u32{1}; };
+  // Points of the subtree at `node`, breadth first, leave `parent` at `lambda`.
+  auto fall_out = [&](u32 node, u32 parent, double lambda) {
+    sub.assign(1, node);
+    for (std::size_t h = 0; h < sub.size(); ++h) {
+      const u32 x = sub[h];
+      if (x < n) {
+        row(parent, x, lambda, 1);
+      } else {
+        sub.push_back(sl.left[x - n]);
+        sub.push_back(sl.right[x - n]);
+      }
+    }
+  };
+  for (std::size_t head = 0; head < queue.size(); ++head) {
+    const u32 node = queue[head];
+    const u32 i = node - n;
+    const u32 l = sl.left[i], r = sl.right[i];
+    const double d = sl.dist[i];
+    const double lambda = d > 0.0 ? 1.0 / d : std::numeric_limits<double>::infinity();
+    const u32 lc = count(l), rc = count(r);
+    const u32 here = relabel[node];
+    if (lc >= min_cluster_size && rc >= min_cluster_size) {
+      relabel[l] = ct.num_clusters++;
+      row(here, n + relabel[l], lambda, lc);
+      relabel[r] = ct.num_clusters++;
+      row(here, n + relabel[r], lambda, rc);
+      queue.push_back(l);
+      queue.push_back(r);
+    } else if (lc < min_cluster_size && rc < min_cluster_size) {
+      fall_out(l, here, lambda);
+      fall_out(r, here, lambda);
+    } else if (lc < min_cluster_size) {
+      relabel[r] = here;
+      fall_out(l, here, lambda);
+      queue.push_back(r);
+    } else {
+      relabel[l] = here;
+      fall_out(r, here, lambda);
+      queue.push_back(l);
+    }
+  }
+  return ct;
+}
+
+/// Flat clustering from the condensed tree (the package's `get_clusters`).
+inline void select_clusters(const Condensed& ct, u32 n, const HdbscanParams& params,
+                            HdbscanResult& out) {
+  const u32 k = ct.num_clusters;
+  const std::size_t rows = ct.parent.size();
+  const double eps = params.cluster_selection_epsilon;
+  const bool single = params.allow_single_cluster;
+  std::vector<double> birth(k, 0.0), death(k, 0.0), stability(k, 0.0);
+  std::vector<u32> up(k, kNone), first(k, kNone), second(k, kNone);
+  std::vector<double> point_lambda(n, 0.0);
+  std::vector<u32> point_parent(n, 0);
+  double max_lambda = 0.0;
+  for (std::size_t r = 0; r < rows; ++r) {
+    const u32 p = ct.parent[r], c = ct.child[r];
+    const double l = ct.lambda[r];
+    death[p] = std::max(death[p], l);
+    max_lambda = std::max(max_lambda, l);
+    if (c >= n) {
+      const u32 cc = c - n;
+      birth[cc] = l;
+      up[cc] = p;
+      (first[p] == kNone ? first[p] : second[p]) = cc;
+    } else {
+      point_lambda[c] = l;
+      point_parent[c] = p;
+    }
+  }
+  for (std::size_t r = 0; r < rows; ++r) {
+    const u32 p = ct.parent[r];
+    stability[p] += (ct.lambda[r] - birth[p]) * double(ct.size[r]);
+  }
+
+  std::vector<char> selected(k, 0);
+  const u32 lowest = single ? 0 : 1;  // ids the package may select
+  auto leaf_eps = [&](u32 c) { return 1.0 / birth[c]; };
+  // The package's epsilon search: a candidate born below `eps` is replaced by its first
+  // ancestor born above `eps` (or by the root's child, or the root with allow_single_cluster).
+  auto epsilon_search = [&](const std::vector<char>& candidates) {
+    std::vector<char> chosen(k, 0), processed(k, 0);
+    std::vector<u32> sub;
+    for (u32 c = 1; c < k; ++c) {
+      if (!candidates[c]) continue;
+      if (!(leaf_eps(c) < eps)) {
+        chosen[c] = 1;
+        continue;
+      }
+      if (processed[c]) continue;
+      u32 e = c;
+      for (;;) {
+        const u32 p = up[e];
+        if (p == 0) {
+          e = single ? 0 : e;
+          break;
+        }
+        if (leaf_eps(p) > eps) {
+          e = p;
+          break;
+        }
+        e = p;
+      }
+      chosen[e] = 1;
+      sub.assign(1, e);
+      for (std::size_t h = 0; h < sub.size(); ++h) {
+        const u32 x = sub[h];
+        if (x != e) processed[x] = 1;
+        if (first[x] != kNone) sub.push_back(first[x]);
+        if (second[x] != kNone) sub.push_back(second[x]);
+      }
+    }
+    return chosen;
+  };
+
+  if (params.cluster_selection_method == ClusterSelection::eom) {
+    std::vector<char> kept(k, 0);
+    for (u32 c = k; c-- > lowest;) {
+      // The package sums child stabilities in single precision.
+      float subtree = 0.0f;
+      if (first[c] != kNone) subtree = static_cast<float>(double(subtree) + stability[first[c]]);
+      if (second[c] != kNone) subtree = static_cast<float>(double(subtree) + stability[second[c]]);
+      if (double(subtree) > stability[c]) {
+        stability[c] = double(subtree);
+      } else {
+        kept[c] = 1;
+      }
+    }
+    std::vector<char> covered(k, 0);
+    for (u32 c = 0; c < k; ++c) {
+      const bool above = c > 0 && (covered[up[c]] != 0);
+      selected[c] = kept[c] && !above;
+      covered[c] = above || kept[c];
+    }
+    if (eps != 0.0 && k > 1 && !(selected[0] && single)) {
+      const std::vector<char> chosen = epsilon_search(selected);
+      for (u32 c = 0; c < k; ++c) selected[c] = c >= lowest && chosen[c];
+    }
+  } else if (k > 1) {
+    std::vector<char> leaves(k, 0);
+    for (u32 c = 1; c < k; ++c) leaves[c] = first[c] == kNone;
+    const std::vector<char> chosen = eps != 0.0 ? epsilon_search(leaves) : leaves;
+    for (u32 c = 0; c < k; ++c) selected[c] = c >= lowest && chosen[c];
+  }
+
+  std::vector<int> label_of(k, -1);
+  int num = 0;
+  for (u32 c = 0; c < k; ++c)
+    if (selected[c]) label_of[c] = num++;
+  std::vector<u32> owner(k, 0);
+  for (u32 c = 1; c < k; ++c) owner[c] = selected[c] ? c : owner[up[c]];
+
+  out.num_clusters = num;
+  out.labels = Eigen::VectorXi::Constant(n, -1);
+  out.probabilities = Eigen::VectorXd::Zero(n);
+  const bool root_only = num == 1 && selected[0];
+  for (u32 i = 0; i < n; ++i) {
+    const u32 o = owner[point_parent[i]];
+    const double l = point_lambda[i];
+    if (o == 0) {
+      if (!root_only) continue;
+      if (eps != 0.0 ? !(l >= 1.0 / eps) : !(l >= death[0])) continue;
+    }
+    out.labels[i] = label_of[o];
+    const double m = death[o];
+    out.probabilities[i] = (m == 0.0 || !std::isfinite(l)) ? 1.0 : std::min(l, m) / m;
+  }
+
+  std::vector<double> members(static_cast<std::size_t>(num), 0.0);
+  for (u32 i = 0; i < n; ++i)
+    if (out.labels[i] >= 0) members[static_cast<std::size_t>(out.labels[i])] += 1.0;
+  out.cluster_persistence.resize(num);
+  for (u32 c = 0; c < k; ++c) {
+    if (!selected[c]) continue;
+    const auto j = static_cast<std::size_t>(label_of[c]);
+    const bool trivial = std::isinf(max_lambda) || max_lambda == 0.0 || members[j] == 0.0;
+    out.cluster_persistence[label_of[c]] = trivial ? 1.0 : stability[c] / (members[j] * max_lambda);
+  }
+
+  HdbscanCondensedTree& tree = out.condensed_tree;
+  const auto r = static_cast<Eigen::Index>(rows);
+  tree.parent.resize(r);
+  tree.child.resize(r);
+  tree.lambda.resize(r);
+  tree.child_size.resize(r);
+  for (Eigen::Index i = 0; i < r; ++i) {
+    const auto ri = static_cast<std::size_t>(i);
+    tree.parent[i] = static_cast<int>(n + ct.parent[ri]);
+    tree.child[i] = static_cast<int>(ct.child[ri]);
+    tree.lambda[i] = ct.lambda[ri];
+    tree.child_size[i] = static_cast<int>(ct.size[ri]);
+  }
+}
+
+}  // namespace hdb
+}  // namespace detail
+
+/// HDBSCAN of `points` (#P by 3, float or double, #P >= 2, finite) with all outputs.
+/// Throws rvloss::invalid_argument naming "points" for fewer than 2 points (the package also
+/// refuses 0 and 1), non-finite coordinates (the package would silently label those noise) or
+/// coordinates beyond 2^508 (8.4e152; squared distances would overflow double), naming
+/// "min_samples" when #P x (min_samples + 1) exceeds 2^27 (the neighbour lists' memory), and
+/// naming the field for out-of-range parameters. `min_samples` larger than #P - 1 is clamped
+/// to #P - 1, as the package does. Distances below about 1e-154 (whose squares underflow) count
+/// as 0, like duplicates.
+template <class Cloud>
+HdbscanResult hdbscan_full(const Cloud& points, const HdbscanParams& params = {}) {
+  using detail::hdb::u32;
+  const std::vector<detail::hdb::MstEdge> mst = detail::hdb::hdbscan_mst(points, params);
+  const auto n = static_cast<u32>(traits::size(points));
+  const detail::hdb::SingleLinkage sl = detail::hdb::single_linkage(mst, n);
+  const detail::hdb::Condensed ct =
+      detail::hdb::condense(sl, n, static_cast<u32>(params.min_cluster_size));
+  HdbscanResult out;
+  detail::hdb::select_clusters(ct, n, params, out);
+  return out;
+}
+
+/// HDBSCAN labels of `points` (#P by 3): #P entries, -1 noise, clusters 0, 1, ... (see
+/// hdbscan_full() for errors and numbering).
+template <class Cloud>
+Eigen::VectorXi hdbscan(const Cloud& points, const HdbscanParams& params = {}) {
+  return hdbscan_full(points, params).labels;
+}
+
+/// OpenSceneFlow label convention from rvloss's: -1 (noise) -> 0, cluster c -> c + 1. #P -> #P.
+inline Eigen::VectorXi to_opensceneflow_labels(const Eigen::VectorXi& labels) {
+  Eigen::VectorXi out(labels.size());
+  for (Eigen::Index i = 0; i < labels.size(); ++i) {
+    detail::require(labels[i] >= -1 && labels[i] < std::numeric_limits<int>::max(), "labels",
+                    "expected -1 or a cluster in [0, INT_MAX), got ", labels[i], " at ", i);
+    out[i] = labels[i] + 1;
+  }
+  return out;
+}
+
+/// rvloss label convention from OpenSceneFlow's: 0 (noise) -> -1, cluster c -> c - 1. #P -> #P.
+inline Eigen::VectorXi from_opensceneflow_labels(const Eigen::VectorXi& labels) {
+  Eigen::VectorXi out(labels.size());
+  for (Eigen::Index i = 0; i < labels.size(); ++i) {
+    detail::require(labels[i] >= 0, "labels", "expected 0 (noise) or a cluster >= 1, got ",
+                    labels[i], " at ", i);
+    out[i] = labels[i] - 1;
+  }
+  return out;
+}
+
+}  // namespace rvloss
