@@ -17,6 +17,16 @@
 #include <string>
 #include <vector>
 
+// The deprecated forwarding headers at the CUDA backend's old paths (the others are in
+// tests/test_forwarding_headers.cpp).
+#include <rvloss/cuda/config.cuh>
+#include <rvloss/cuda/grid.cuh>
+#include <rvloss/cuda/keys.cuh>
+#include <rvloss/cuda/loss.cuh>
+#include <rvloss/cuda/memory.cuh>
+#include <rvloss/cuda/runoff.cuh>
+#include <rvloss/cuda/votes.cuh>
+
 #include "../results.hpp"
 #include "../scenes.hpp"
 
