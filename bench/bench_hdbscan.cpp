@@ -63,7 +63,7 @@ Eigen::MatrixX3d clustered_cloud() {
 }
 
 void run(benchmark::State& state, const Eigen::MatrixX3d& P) {
-  rvloss::HdbscanParams params = rvloss::HdbscanParams::opensceneflow();
+  rvloss::HdbscanOptions params = rvloss::HdbscanOptions::opensceneflow();
   params.num_threads = static_cast<int>(state.range(0));
   int clusters = 0;
   for (auto _ : state) {

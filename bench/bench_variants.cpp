@@ -194,17 +194,17 @@ void BM_StageOneVoteDenseGlobal(benchmark::State& state) {
 /// Policies for compute(): k fixed per run, and a voting step that grows with range.
 template <int K>
 struct FixedK : rvloss::DefaultPolicy {
-  rvloss::VoteParams params(const rvloss::ClusterInfo&, const rvloss::Options& o) const {
+  rvloss::VoteOptions params(const rvloss::ClusterInfo&, const rvloss::Options& o) const {
     return {o.voting_step, K};
   }
 };
 struct RangeStep : rvloss::DefaultPolicy {
-  rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
+  rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
     return {o.voting_step * std::max(1.0, c.centroid.head<2>().norm() / 20.0), o.k};
   }
 };
 struct SizeK : rvloss::DefaultPolicy {
-  rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options&) const {
+  rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options&) const {
     return {0.01, c.size < 50 ? 3 : c.size < 1000 ? 10 : 20};
   }
 };

@@ -174,7 +174,7 @@ TEST_CASE("compute: labels may be any int value") {
 TEST_CASE("compute: custom step/k policies plug in without editing the library") {
   // A step that grows with range and a k from cluster size.
   struct RangeStepSizeK : rvloss::DefaultPolicy {
-    rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
+    rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
       const double range = c.centroid.head<2>().norm();
       const int k = c.size < 10 ? 1 : std::min(o.k, static_cast<int>(c.size / 10));
       return {o.voting_step * std::max(1.0, range / 10.0), k};
@@ -261,7 +261,7 @@ TEST_CASE("compute: every error of SEMANTICS.md names its argument") {
   opt.num_threads = -1;
   CHECK(arg_of([&] { rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt); }) == "num_threads");
   struct BadPolicy : rvloss::DefaultPolicy {
-    rvloss::VoteParams params(const rvloss::ClusterInfo&, const rvloss::Options&) const {
+    rvloss::VoteOptions params(const rvloss::ClusterInfo&, const rvloss::Options&) const {
       return {0.01, 0};
     }
   };

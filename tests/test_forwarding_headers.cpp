@@ -3,6 +3,8 @@
 // new folder (docs/design.md "Layout"). The CUDA backend's are in tests/cuda.
 #include <doctest/doctest.h>
 
+#include <type_traits>
+
 #include <rvloss/bev.hpp>
 #include <rvloss/clusters.hpp>
 #include <rvloss/dbscan.hpp>
@@ -45,4 +47,12 @@ TEST_CASE("forwarding headers: the old paths give the API of the new ones") {
   Eigen::MatrixX3d grad;
   CHECK(rvloss::direction_loss(P, rvloss::Points<double>(P), rvloss::Points<double>(P), 1.0, 1.0,
                                &grad) == 0.0);
+}
+
+TEST_CASE("deprecated names: the settings structs of rvloss 0.1 are aliases of the *Options") {
+  static_assert(std::is_same<rvloss::HdbscanParams, rvloss::HdbscanOptions>::value, "hdbscan");
+  static_assert(std::is_same<rvloss::SceneParams, rvloss::SceneOptions>::value, "scene");
+  static_assert(std::is_same<rvloss::VoteParams, rvloss::VoteOptions>::value, "policy");
+  CHECK(rvloss::HdbscanParams::opensceneflow().min_cluster_size ==
+        rvloss::HdbscanOptions::opensceneflow().min_cluster_size);
 }

@@ -62,7 +62,7 @@ TEST_CASE("reliability: finding 1: hdbscan refuses clouds whose squared distance
   // and read past the end of its neighbour list (heap-buffer-overflow).
   Eigen::MatrixX3d P = Eigen::MatrixX3d::Zero(2, 3);
   P(1, 0) = 2e154;
-  rvloss::HdbscanParams h;
+  rvloss::HdbscanOptions h;
   h.min_cluster_size = 2;
   CHECK(refused_argument([&] { rvloss::hdbscan(P, h); }) == "points");
   P(1, 0) = -2e154;
@@ -232,7 +232,7 @@ TEST_CASE("reliability: hdbscan refuses neighbour lists beyond the memory bound"
   scenes::Rng rng(3);
   Eigen::MatrixX3d P(n, 3);
   for (int i = 0; i < n; ++i) P.row(i) << rng.uniform(0, 10), rng.uniform(0, 10), 0;
-  rvloss::HdbscanParams h;
+  rvloss::HdbscanOptions h;
   h.min_cluster_size = n;
   CHECK(refused_argument([&] { rvloss::hdbscan(P, h); }) == "min_samples");
 }

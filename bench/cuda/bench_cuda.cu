@@ -1,9 +1,9 @@
 // The CUDA backend's compute() on the GPU against the CPU backend on all cores, on the
 // benchmark pairs of bench_scene.hpp (synthetic LiDAR, DBSCAN clusters, noisy guidance) at
 // about 40k and 80k points per sweep, bidirectional, k = 10.
-//   BM_CudaCompute: device entry point, inputs and outputs on the GPU, a kept Workspace
+//   BM_CudaCompute: device entry point, inputs and outputs on the GPU, a kept DeviceWorkspace
 //                   (a training step); timed to the stream's completion.
-//   BM_CudaComputeHost: the host overload (copies in and out, a fresh Workspace).
+//   BM_CudaComputeHost: the host overload (copies in and out, a fresh DeviceWorkspace).
 //   BM_CpuCompute: rvloss::compute() on the same float pair, all cores.
 #include <benchmark/benchmark.h>
 
@@ -42,7 +42,7 @@ void BM_CudaCompute(benchmark::State& state) {
   cudaStream_t stream;
   d::check_cuda(cudaStreamCreate(&stream), "cudaStreamCreate");
   {
-    rvloss::cuda::Workspace ws(stream);
+    rvloss::cuda::DeviceWorkspace ws(stream);
     const d::Uploaded up = d::upload_inputs(ws, p.P0, p.P1, p.F0, p.c0, p.c1);
     const rvloss::cuda::DeviceInputs& in = up.in;
     d::Buffer<float> loss(ws, 1), grad(ws, 3 * L0);
@@ -50,7 +50,7 @@ void BM_CudaCompute(benchmark::State& state) {
     out.loss = loss.get();
     out.grad = grad.get();
     const rvloss::Options opt;
-    rvloss::cuda::compute(in, out, opt, ws);  // warm-up: fills the Workspace's cache
+    rvloss::cuda::compute(in, out, opt, ws);  // warm-up: fills the DeviceWorkspace's cache
     ws.synchronize();
     for (auto _ : state) {
       rvloss::cuda::compute(in, out, opt, ws);

@@ -54,7 +54,7 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
 
 /// Runoff vote of `P0` (#P0 by 3) against `P1` (#P1 by 3) guided by the predicted flow `F0`
 /// (#P0 by 3), clustered by `c0` (#P0, < 0 = singleton). Only the forward direction; no loss.
-/// Throws rvloss::invalid_argument on bad input (SEMANTICS.md).
+/// Throws rvloss::invalid_argument on bad input (docs/semantics.md).
 template <class CloudP0, class CloudP1, class CloudF0, class Policy = DefaultPolicy>
 RefineResult<traits::scalar_t<CloudP0>> refine(const CloudP0& P0, const CloudP1& P1,
                                                const CloudF0& F0,

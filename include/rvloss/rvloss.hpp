@@ -20,6 +20,7 @@
 #include "rvloss/util/parallel.hpp"
 #include "rvloss/vote/clusters.hpp"
 #include "rvloss/vote/grf.hpp"
+#include "rvloss/vote/keys.hpp"
 #include "rvloss/vote/loss.hpp"
 #include "rvloss/vote/nms.hpp"
 #include "rvloss/vote/policy.hpp"

@@ -14,7 +14,7 @@
 namespace {
 
 using rvloss::ClusterSelection;
-using rvloss::HdbscanParams;
+using rvloss::HdbscanOptions;
 
 // Points on the x axis.
 Eigen::MatrixX3d on_line(const std::vector<double>& xs) {
@@ -151,7 +151,7 @@ std::vector<std::pair<int, int>> kruskal_mst_pairs(const Eigen::MatrixXd& M) {
   return tree;
 }
 
-std::string argument_of_error(const Eigen::MatrixX3d& P, const HdbscanParams& params) {
+std::string argument_of_error(const Eigen::MatrixX3d& P, const HdbscanOptions& params) {
   try {
     (void)rvloss::hdbscan(P, params);
   } catch (const rvloss::invalid_argument& e) {
@@ -170,8 +170,8 @@ Eigen::MatrixX3d nested_line() {
   return on_line(concat({run(0.0, 8), run(8.5, 8), run(100.0, 8)}));
 }
 
-HdbscanParams nested_params() {
-  HdbscanParams p;
+HdbscanOptions nested_params() {
+  HdbscanOptions p;
   p.min_cluster_size = 5;
   p.min_samples = 1;
   return p;
@@ -211,7 +211,7 @@ TEST_CASE("hdbscan: far isolated points are noise with probability 0") {
 
 TEST_CASE("hdbscan: nested densities, excess of mass keeps the parent, leaf the children") {
   const Eigen::MatrixX3d P = nested_line();
-  HdbscanParams p = nested_params();
+  HdbscanOptions p = nested_params();
   const rvloss::HdbscanResult eom = rvloss::hdbscan_full(P, p);
   CHECK(eom.num_clusters == 2);
   CHECK(one_cluster(eom.labels, 0, 16));
@@ -246,7 +246,7 @@ TEST_CASE("hdbscan: nested densities, excess of mass keeps the parent, leaf the 
 
 TEST_CASE("hdbscan: cluster_selection_epsilon merges clusters born closer than epsilon") {
   const Eigen::MatrixX3d P = nested_line();
-  HdbscanParams p = nested_params();
+  HdbscanOptions p = nested_params();
   p.cluster_selection_method = ClusterSelection::leaf;
   p.cluster_selection_epsilon = 1.0;  // A and B are born at distance 1.5 > 1: kept apart
   CHECK(rvloss::hdbscan_full(P, p).num_clusters == 3);
@@ -258,7 +258,7 @@ TEST_CASE("hdbscan: cluster_selection_epsilon merges clusters born closer than e
   // Excess of mass splits A and B when they are 5 apart (A+B: 16 * (1/5 - 1/88) = 3.0 against
   // 2 * 8 * (1 - 1/5) = 12.8); epsilon 6 merges them again, epsilon 4 does not.
   const Eigen::MatrixX3d Q = on_line(concat({run(0.0, 8), run(12.0, 8), run(100.0, 8)}));
-  HdbscanParams q = nested_params();
+  HdbscanOptions q = nested_params();
   CHECK(rvloss::hdbscan_full(Q, q).num_clusters == 3);
   q.cluster_selection_epsilon = 4.0;
   CHECK(rvloss::hdbscan_full(Q, q).num_clusters == 3);
@@ -278,7 +278,7 @@ TEST_CASE("hdbscan: identical points are noise, or one cluster with allow_single
   // All distances are 0: every point leaves the root at lambda = inf.
   CHECK(std::isinf(r.condensed_tree.lambda.minCoeff()));
 
-  HdbscanParams p;
+  HdbscanOptions p;
   p.allow_single_cluster = true;
   const rvloss::HdbscanResult s = rvloss::hdbscan_full(P, p);
   CHECK(s.num_clusters == 1);
@@ -296,26 +296,26 @@ TEST_CASE("hdbscan: fewer points than min_samples clamps min_samples to #P - 1")
 
   // min_samples 50 on 24 points behaves like min_samples 23.
   const Eigen::MatrixX3d P = nested_line();
-  HdbscanParams big;
+  HdbscanOptions big;
   big.min_cluster_size = 3;
   big.min_samples = 50;
-  HdbscanParams clamped = big;
+  HdbscanOptions clamped = big;
   clamped.min_samples = 23;
   const rvloss::HdbscanResult a = rvloss::hdbscan_full(P, big);
   const rvloss::HdbscanResult b = rvloss::hdbscan_full(P, clamped);
   CHECK((a.labels.array() == b.labels.array()).all());
   CHECK((a.probabilities.array() == b.probabilities.array()).all());
   // min_samples 0 means min_cluster_size.
-  HdbscanParams zero;
+  HdbscanOptions zero;
   zero.min_cluster_size = 4;
-  HdbscanParams four = zero;
+  HdbscanOptions four = zero;
   four.min_samples = 4;
   CHECK((rvloss::hdbscan(P, zero).array() == rvloss::hdbscan(P, four).array()).all());
 }
 
 TEST_CASE("hdbscan: bad input raises invalid_argument naming the argument") {
   Eigen::MatrixX3d P = nested_line();
-  const HdbscanParams ok;
+  const HdbscanOptions ok;
   P(3, 1) = std::numeric_limits<double>::quiet_NaN();
   CHECK(argument_of_error(P, ok) == "points");
   P(3, 1) = std::numeric_limits<double>::infinity();
@@ -325,34 +325,34 @@ TEST_CASE("hdbscan: bad input raises invalid_argument naming the argument") {
   CHECK_THROWS_AS(rvloss::hdbscan(Eigen::MatrixXd::Zero(5, 2)), rvloss::invalid_argument);
 
   const Eigen::MatrixX3d Q = nested_line();
-  HdbscanParams p;
+  HdbscanOptions p;
   p.min_cluster_size = 1;
   CHECK(argument_of_error(Q, p) == "min_cluster_size");
-  p = HdbscanParams{};
+  p = HdbscanOptions{};
   p.min_samples = -1;
   CHECK(argument_of_error(Q, p) == "min_samples");
-  p = HdbscanParams{};
+  p = HdbscanOptions{};
   p.alpha = 0.0;
   CHECK(argument_of_error(Q, p) == "alpha");
   p.alpha = std::numeric_limits<double>::quiet_NaN();
   CHECK(argument_of_error(Q, p) == "alpha");
-  p = HdbscanParams{};
+  p = HdbscanOptions{};
   p.cluster_selection_epsilon = -0.1;
   CHECK(argument_of_error(Q, p) == "cluster_selection_epsilon");
-  p = HdbscanParams{};
+  p = HdbscanOptions{};
   p.num_threads = -2;
   CHECK(argument_of_error(Q, p) == "num_threads");
 }
 
 TEST_CASE("hdbscan: OpenSceneFlow presets and label conversion round trip") {
-  const HdbscanParams osf = HdbscanParams::opensceneflow();
+  const HdbscanOptions osf = HdbscanOptions::opensceneflow();
   CHECK(osf.min_cluster_size == 20);
   CHECK(osf.cluster_selection_epsilon == 0.7);
   CHECK(osf.alpha == 1.0);
   CHECK(osf.min_samples == 0);
   CHECK(osf.cluster_selection_method == ClusterSelection::eom);
-  CHECK(HdbscanParams::opensceneflow_cluster().alpha == 1.1);
-  CHECK(HdbscanParams::opensceneflow_cluster().min_cluster_size == 20);
+  CHECK(HdbscanOptions::opensceneflow_cluster().alpha == 1.1);
+  CHECK(HdbscanOptions::opensceneflow_cluster().min_cluster_size == 20);
 
   Eigen::VectorXi labels(6);
   labels << -1, 0, 3, -1, 1, 2;
@@ -380,7 +380,7 @@ TEST_CASE("hdbscan: results do not depend on the thread count") {
   const Eigen::MatrixX3d& ties = ties_cloud;
   for (const Eigen::MatrixX3d* P : {&smooth, &ties}) {
     for (ClusterSelection method : {ClusterSelection::eom, ClusterSelection::leaf}) {
-      HdbscanParams p;
+      HdbscanOptions p;
       p.cluster_selection_method = method;
       p.num_threads = 1;
       const rvloss::HdbscanResult one = rvloss::hdbscan_full(*P, p);
@@ -411,7 +411,7 @@ TEST_CASE("hdbscan: Boruvka MST equals brute-force Prim weight and Kruskal edges
     } else {
       P = clustered_cloud(static_cast<unsigned>(trial), 3, n / 4 + 1, n / 4 + 1);
     }
-    HdbscanParams p;
+    HdbscanOptions p;
     p.min_samples = samples(gen);
     p.alpha = trial % 4 == 1 ? 1.3 : (trial % 4 == 3 ? 0.8 : 1.0);
     p.num_threads = 1 + trial % 3;

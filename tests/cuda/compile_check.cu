@@ -12,7 +12,7 @@ namespace {
   rvloss::Options opt;
   const rvloss::Result<float> r = rvloss::cuda::compute(P, R, P, c, c, opt, stream);
   const rvloss::RefineResult<float> f = rvloss::cuda::refine(R, P, R, c, opt, stream);
-  rvloss::cuda::Workspace ws(stream);
+  rvloss::cuda::DeviceWorkspace ws(stream);
   rvloss::cuda::DeviceInputs in;
   rvloss::cuda::DeviceOutputs out;
   rvloss::cuda::compute(in, out, opt, ws);

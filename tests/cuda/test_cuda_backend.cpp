@@ -15,6 +15,7 @@
 #include <rvloss/rvloss.hpp>
 #include <rvloss/synthetic/scene.hpp>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 // The deprecated forwarding headers at the CUDA backend's old paths (the others are in
@@ -26,6 +27,9 @@
 #include <rvloss/cuda/memory.cuh>
 #include <rvloss/cuda/runoff.cuh>
 #include <rvloss/cuda/votes.cuh>
+
+static_assert(std::is_same<rvloss::cuda::Workspace, rvloss::cuda::DeviceWorkspace>::value,
+              "cuda::Workspace is the deprecated name of cuda::DeviceWorkspace");
 
 #include "../results.hpp"
 #include "../scenes.hpp"
@@ -175,7 +179,7 @@ TEST_CASE("cuda grid: nearest equals brute force (ties to the smallest index, fa
       REQUIRE(static_cast<int>(tree.nearest(Eigen::Vector3f(q.row(t).transpose()))) ==
               expected[static_cast<std::size_t>(t)]);
     }
-    rvloss::cuda::Workspace ws;
+    rvloss::cuda::DeviceWorkspace ws;
     const auto dQ = d::upload(ws, Q.data(), 3 * static_cast<std::size_t>(n));
     const auto dq = d::upload(ws, q.data(), 3 * static_cast<std::size_t>(nq));
     // Automatic cells, and fixed ones from finer to much coarser than the spacing.
@@ -337,7 +341,7 @@ TEST_CASE("cuda compute: identical output on repeated runs, workspaces and threa
 TEST_CASE("cuda compute: device entry points with caller buffers and a kept workspace") {
   const FloatScene s = small_scene(5, 3, 30, 20, 0.1);
   const auto L0 = static_cast<std::size_t>(s.P0.rows()), L1 = static_cast<std::size_t>(s.P1.rows());
-  rvloss::cuda::Workspace ws;
+  rvloss::cuda::DeviceWorkspace ws;
   namespace d = rvloss::cuda::detail;
   const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
   const rvloss::cuda::DeviceInputs& in = up.in;
@@ -410,7 +414,7 @@ TEST_CASE("cuda compute: device entry points check what raw pointers allow") {
   const FloatScene s = small_scene(4, 2, 10, 5, 0.1);
   const auto L0 = static_cast<std::size_t>(s.P0.rows()), L1 = static_cast<std::size_t>(s.P1.rows());
   namespace d = rvloss::cuda::detail;
-  rvloss::cuda::Workspace ws;
+  rvloss::cuda::DeviceWorkspace ws;
   RowsF bad = s.P1;
   bad(2, 2) = std::numeric_limits<float>::quiet_NaN();
   const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
@@ -493,7 +497,7 @@ TEST_CASE("cuda: RigidModel::se2 is refused with invalid_argument naming rigid_m
   CHECK(argument_of([&] { rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt); }) ==
         "rigid_model");
   CHECK(argument_of([&] { rvloss::cuda::refine(s.P0, s.P1, s.F0, s.c0, opt); }) == "rigid_model");
-  rvloss::cuda::Workspace ws;
+  rvloss::cuda::DeviceWorkspace ws;
   namespace d = rvloss::cuda::detail;
   const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
   CHECK(argument_of([&] { rvloss::cuda::compute(up.in, opt, ws); }) == "rigid_model");

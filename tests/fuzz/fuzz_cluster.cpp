@@ -145,7 +145,7 @@ void check_dbscan(const Cloud<Scalar>& P, bool exact, Reader& r) {
 
 template <class Scalar>
 void check_hdbscan(const Cloud<Scalar>& P, Reader& r) {
-  rvloss::HdbscanParams h;
+  rvloss::HdbscanOptions h;
   h.min_cluster_size = pick(r, small_ints());
   h.min_samples = pick(r, small_ints()) - 1;
   h.cluster_selection_epsilon = pick(r, selection_eps());
@@ -155,7 +155,7 @@ void check_hdbscan(const Cloud<Scalar>& P, Reader& r) {
       m < 250 ? (m & 1 ? rvloss::ClusterSelection::leaf : rvloss::ClusterSelection::eom)
               : static_cast<rvloss::ClusterSelection>(m);
   h.allow_single_cluster = r.flag();
-  rvloss::HdbscanParams h2 = h;
+  rvloss::HdbscanOptions h2 = h;
   h.num_threads = 1;
   h2.num_threads = 2;
   std::string e1, e2, e3;

@@ -63,7 +63,7 @@ const std::vector<int>& threads() {
 
 /// Step and k per cluster from its label, so that a policy's values go through the checks.
 struct LabelPolicy : rvloss::DefaultPolicy {
-  rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
+  rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
     const int m = c.label < 0 ? 1 : 1 + c.label % 3;
     const int k = o.k > std::numeric_limits<int>::max() - 3 ? o.k : o.k + m - 1;
     return {o.voting_step * m, k};

@@ -12,8 +12,8 @@ using rvloss::make_scene;
 using rvloss::make_scene_with_points;
 using rvloss::ObjectKind;
 using rvloss::SceneObject;
+using rvloss::SceneOptions;
 using rvloss::ScenePair;
-using rvloss::SceneParams;
 
 /// Signed distance of p (m) to the surface of `o` at time t: 0 on the surface, < 0 inside.
 double box_surface_distance(const SceneObject& o, double t, const Eigen::Vector3d& p) {
@@ -137,7 +137,7 @@ TEST_CASE("synthetic scene: PRNG is deterministic and roughly uniform / normal")
 }
 
 TEST_CASE("synthetic scene: same seed gives identical output, different seed differs") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 600;
   const ScenePair a = make_scene(p);
   const ScenePair b = make_scene(p);
@@ -150,7 +150,7 @@ TEST_CASE("synthetic scene: same seed gives identical output, different seed dif
   check_shapes(c);
   CHECK_FALSE(identical(a, c));
 
-  SceneParams noisy;
+  SceneOptions noisy;
   noisy.azimuth_steps = 600;
   noisy.range_noise = 0.02;
   const ScenePair n1 = make_scene(noisy);
@@ -162,7 +162,7 @@ TEST_CASE("synthetic scene: same seed gives identical output, different seed dif
 TEST_CASE("synthetic scene: every point lies within max_range of the sensor") {
   for (const double noise : {0.0, 0.05, 0.5}) {
     for (const bool keep_ground : {false, true}) {
-      SceneParams p;
+      SceneOptions p;
       p.azimuth_steps = 500;
       p.max_range = 20.0;
       p.range_noise = noise;
@@ -181,7 +181,7 @@ TEST_CASE("synthetic scene: every point lies within max_range of the sensor") {
 }
 
 TEST_CASE("synthetic scene: ground removed when keep_ground is false") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 900;
   const ScenePair s = make_scene(p);
   check_shapes(s);
@@ -195,7 +195,7 @@ TEST_CASE("synthetic scene: ground removed when keep_ground is false") {
 }
 
 TEST_CASE("synthetic scene: ground flags when keep_ground is true") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 900;
   const ScenePair without = make_scene(p);
   p.keep_ground = true;
@@ -229,7 +229,7 @@ TEST_CASE("synthetic scene: ground flags when keep_ground is true") {
 
 TEST_CASE("synthetic scene: objects do not overlap and keep clear of the sensor") {
   for (std::uint64_t seed = 1; seed <= 5; ++seed) {
-    SceneParams p;
+    SceneOptions p;
     p.seed = seed;
     p.num_cars = 20;
     p.num_static = 20;
@@ -254,7 +254,7 @@ TEST_CASE("synthetic scene: objects do not overlap and keep clear of the sensor"
 }
 
 TEST_CASE("synthetic scene: object kinds, sizes and speeds") {
-  SceneParams p;
+  SceneOptions p;
   const ScenePair s = make_scene(p);
   int cars = 0, trucks = 0, parked = 0, moving = 0;
   for (const SceneObject& o : s.objects) {
@@ -290,7 +290,7 @@ TEST_CASE("synthetic scene: object kinds, sizes and speeds") {
 }
 
 TEST_CASE("synthetic scene: static points have zero flow, translating ones move by v * dt") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 900;
   p.frame_dt = 0.1;
   int static_pts = 0, translating_pts = 0, bad = 0;
@@ -318,7 +318,7 @@ TEST_CASE("synthetic scene: static points have zero flow, translating ones move 
 }
 
 TEST_CASE("synthetic scene: flowed points lie on the moved box surface") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 900;
   int checked = 0, turning = 0;
   double worst0 = 0.0, worst1 = 0.0;
@@ -347,7 +347,7 @@ TEST_CASE("synthetic scene: flowed points lie on the moved box surface") {
 }
 
 TEST_CASE("synthetic scene: every ray stops at the first surface it meets") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 360;
   p.keep_ground = true;
   const ScenePair s = make_scene(p);
@@ -369,7 +369,7 @@ TEST_CASE("synthetic scene: every ray stops at the first surface it meets") {
 }
 
 TEST_CASE("synthetic scene: dynamic0 is consistent with flow0") {
-  SceneParams p;
+  SceneOptions p;
   p.azimuth_steps = 900;
   const ScenePair s = make_scene(p);
   int dynamic = 0, bad = 0;
@@ -406,19 +406,19 @@ TEST_CASE("synthetic scene: make_scene_with_points hits the requested size") {
 }
 
 TEST_CASE("synthetic scene: invalid parameters throw") {
-  SceneParams p;
+  SceneOptions p;
   p.beams = 0;
   CHECK_THROWS_AS(make_scene(p), std::invalid_argument);
-  p = SceneParams{};
+  p = SceneOptions{};
   p.azimuth_steps = 0;
   CHECK_THROWS_AS(make_scene(p), std::invalid_argument);
-  p = SceneParams{};
+  p = SceneOptions{};
   p.range_noise = -1.0;
   CHECK_THROWS_AS(make_scene(p), std::invalid_argument);
 }
 
 TEST_CASE("make_scene(params, objects) renders given objects as make_scene(params) does") {
-  SceneParams p;
+  SceneOptions p;
   p.seed = 4;
   const ScenePair a = make_scene(p);
   const ScenePair b = make_scene(p, a.objects);
@@ -438,10 +438,10 @@ TEST_CASE("make_scene(params, objects) renders given objects as make_scene(param
     CHECK(std::abs(o.yaw_rate) <= 1.0);
   }
   CHECK(moving > 0);
-  SceneParams bad;
+  SceneOptions bad;
   bad.turning_fraction = 1.5;
   CHECK_THROWS_AS(make_scene(bad), std::invalid_argument);
-  bad = SceneParams();
+  bad = SceneOptions();
   bad.max_yaw_rate = -1;
   CHECK_THROWS_AS(make_scene(bad), std::invalid_argument);
 }

@@ -95,7 +95,7 @@ int main(int argc, char** argv) {
     const Cloud Q0 = keep_rows(P0, keep0), Q1 = keep_rows(P1, keep1), G0 = keep_rows(F0, keep0);
     Cloud gt;
     if (exists("flow0.npy")) gt = keep_rows(npy::load_matrix<float>(dir + "/flow0.npy", 3), keep0);
-    const Eigen::VectorXi c0 = rvloss::hdbscan(Q0, rvloss::HdbscanParams::opensceneflow());
+    const Eigen::VectorXi c0 = rvloss::hdbscan(Q0, rvloss::HdbscanOptions::opensceneflow());
     if (!labels_path.empty()) {
       Eigen::VectorXi full = Eigen::VectorXi::Constant(P0.rows(), -2);
       for (Eigen::Index i = 0, r = 0; i < P0.rows(); ++i)

@@ -39,7 +39,7 @@ namespace {
 int main(int argc, char** argv) {
   if (argc < 3) usage("need IN.npy and OUT.npy");
   const std::string in = argv[1], out = argv[2];
-  rvloss::HdbscanParams params;
+  rvloss::HdbscanOptions params;
   int repeat = 1;
   std::string prob_path, all_prefix;
   for (int i = 3; i < argc; ++i) {
@@ -70,11 +70,11 @@ int main(int argc, char** argv) {
       const std::string p = value();
       const int threads = params.num_threads;
       if (p == "default")
-        params = rvloss::HdbscanParams{};
+        params = rvloss::HdbscanOptions{};
       else if (p == "opensceneflow")
-        params = rvloss::HdbscanParams::opensceneflow();
+        params = rvloss::HdbscanOptions::opensceneflow();
       else if (p == "opensceneflow_cluster")
-        params = rvloss::HdbscanParams::opensceneflow_cluster();
+        params = rvloss::HdbscanOptions::opensceneflow_cluster();
       else
         usage("unknown --preset");
       params.num_threads = threads;

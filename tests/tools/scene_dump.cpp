@@ -24,7 +24,7 @@ int main(int argc, char** argv) {
   try {
     const std::string dir = argv[1];
     std::filesystem::create_directories(dir);
-    rvloss::SceneParams p;
+    rvloss::SceneOptions p;
     p.seed = std::strtoull(argv[2], nullptr, 10);
     if (argc == 4) {
       p.turning_fraction = 1.0;

@@ -59,7 +59,7 @@ TEST_CASE("grf: candidates equal the brute-force oracle on random scenes (k_eff,
 
 TEST_CASE("grf: a custom policy sets step and k per cluster") {
   struct SizeK : rvloss::DefaultPolicy {
-    rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
+    rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
       return {o.voting_step * (c.label == 13 ? 5.0 : 1.0), c.size >= 30 ? 2 : 1};
     }
   };

@@ -202,7 +202,7 @@ TEST_CASE("se2: yaw 0 is the translation model to the bit; results do not depend
 }
 
 TEST_CASE("se2: synthetic vehicles turning at known yaw rates: yaw within one step, lower EPE") {
-  rvloss::SceneParams params;
+  rvloss::SceneOptions params;
   params.num_static = 0;
   std::vector<rvloss::SceneObject> objects;
   const auto vehicle = [&](rvloss::ObjectKind kind, double x, double y, double heading,
@@ -264,7 +264,7 @@ TEST_CASE("se2: synthetic vehicles turning at known yaw rates: yaw within one st
 
 TEST_CASE("se2: straight-moving and static objects of generated scenes keep the translation") {
   for (std::uint64_t seed = 1; seed <= 3; ++seed) {
-    rvloss::SceneParams params;
+    rvloss::SceneOptions params;
     params.seed = seed;
     params.turning_fraction = 0;
     const rvloss::ScenePair sp = rvloss::make_scene(params);

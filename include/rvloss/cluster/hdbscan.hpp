@@ -57,7 +57,7 @@ enum class ClusterSelection {
 };
 
 /// Parameters of rvloss::hdbscan(), with the meaning and defaults of `hdbscan.HDBSCAN`.
-struct HdbscanParams {
+struct HdbscanOptions {
   /// Smallest group of points that counts as a cluster (>= 2).
   int min_cluster_size = 5;
   /// Neighbourhood size of the core distance (>= 0); 0 means `min_cluster_size` (the package's
@@ -76,8 +76,8 @@ struct HdbscanParams {
 
   /// OpenSceneFlow's / SeFlow's preprocessing settings: `min_cluster_size = 20`,
   /// `cluster_selection_epsilon = 0.7`, everything else default (`alpha = 1`).
-  static HdbscanParams opensceneflow() {
-    HdbscanParams p;
+  static HdbscanOptions opensceneflow() {
+    HdbscanOptions p;
     p.min_cluster_size = 20;
     p.cluster_selection_epsilon = 0.7;
     return p;
@@ -87,12 +87,15 @@ struct HdbscanParams {
   /// `alpha = 1.1`. Note: the Python package's default algorithm (`best`, which is
   /// `boruvka_kdtree` in 3-D) does not pass `alpha` on, so Python output made with these
   /// settings and the default algorithm equals opensceneflow(); this preset applies `alpha`.
-  static HdbscanParams opensceneflow_cluster() {
-    HdbscanParams p = opensceneflow();
+  static HdbscanOptions opensceneflow_cluster() {
+    HdbscanOptions p = opensceneflow();
     p.alpha = 1.1;
     return p;
   }
 };
+
+/// Deprecated name of HdbscanOptions (rvloss 0.1), kept for one release.
+using HdbscanParams = HdbscanOptions;
 
 /// The condensed tree in the package's layout: one row per edge, `parent` and `child` are node
 /// ids (points 0..#P-1, clusters from #P; the root is #P), `lambda` is 1 / distance at which
@@ -131,20 +134,20 @@ constexpr u32 kNone = std::numeric_limits<u32>::max();
 constexpr std::uint64_t kMaxNeighbourEntries = std::uint64_t{1} << 27;
 
 /// Total order on edges: weight, then smaller and larger original point index.
-struct Key {
+struct EdgeKey {
   double w = std::numeric_limits<double>::infinity();
   u32 lo = kNone;
   u32 hi = kNone;
 };
 
-inline bool operator<(const Key& a, const Key& b) {
+inline bool operator<(const EdgeKey& a, const EdgeKey& b) {
   if (a.w != b.w) return a.w < b.w;
   if (a.lo != b.lo) return a.lo < b.lo;
   return a.hi < b.hi;
 }
 
-inline Key make_key(double w, u32 i, u32 j) {
-  return i < j ? Key{w, i, j} : Key{w, j, i};
+inline EdgeKey make_edge_key(double w, u32 i, u32 j) {
+  return i < j ? EdgeKey{w, i, j} : EdgeKey{w, j, i};
 }
 
 /// MST edge between original indices `a` (the side that chose it) and `b`.
@@ -191,7 +194,7 @@ inline double squared_distance(double ax, double ay, double az, double bx, doubl
 /// Per point (tree position): the lightest edge to its own k-nearest-neighbour list (`key`,
 /// `sink`; kNone when the list is only itself) and whether that is provably its lightest edge.
 struct Seeds {
-  std::vector<Key> key;
+  std::vector<EdgeKey> key;
   std::vector<u32> sink;
   std::vector<char> exact;
 };
@@ -283,7 +286,7 @@ class MrTree {
                         core_q, core_[j],
                         std::sqrt(squared_distance(x_[q], y_[q], z_[q], x_[j], y_[j], z_[j])),
                         alpha_);
-          const Key key = make_key(w, orig_[q], orig_[j]);
+          const EdgeKey key = make_edge_key(w, orig_[q], orig_[j]);
           if (key < s.key[i]) {
             s.key[i] = key;
             s.sink[i] = j;
@@ -332,7 +335,7 @@ class MrTree {
   /// Every edge of a group point lighter than the final `best` is examined, so afterwards
   /// `best` bounds the lightest edge of every group point from below, unless it is the point's
   /// own (`src`). `stack` holds stack_size() entries.
-  void search_group(const u32* qs, u32 m, const std::vector<u32>& comp, Key& best, u32& src,
+  void search_group(const u32* qs, u32 m, const std::vector<u32>& comp, EdgeKey& best, u32& src,
                     u32& dst, Entry* stack) const {
     const u32 cq = comp[qs[0]];
     if (m == 0 || nodes_[0].comp == cq) return;
@@ -366,7 +369,7 @@ class MrTree {
       if (mc < best.w && d2 < reach.near) return false;
       const double lb = mutual_reachability(core, nd.min_core, std::sqrt(d2), alpha_);
       if (lb > best.w) return true;
-      return lb == best.w && !(make_key(lb, low, min_orig_[id]) < best);
+      return lb == best.w && !(make_edge_key(lb, low, min_orig_[id]) < best);
     };
     std::size_t top = 0;
     stack[top++] = {box_box_squared(g, nodes_[0]), 0};
@@ -391,7 +394,7 @@ class MrTree {
             if (d2 > reach.far) continue;
             const double w = mutual_reachability(core_q, core_p, std::sqrt(d2), alpha_);
             if (w > best.w) continue;
-            const Key k = make_key(w, oq, orig_[p]);
+            const EdgeKey k = make_edge_key(w, oq, orig_[p]);
             if (k < best) {
               best = k;
               src = q;
@@ -722,8 +725,8 @@ inline std::vector<MstEdge> boruvka_mst(MrTree& tree, const Seeds& seeds, int th
   // Per point: its exact lightest outgoing edge while the other end stays foreign (`sink`),
   // else a lower bound on it (`floor`). Both stay valid as components grow.
   std::vector<u32> sink(n, kNone);
-  std::vector<Key> cached(n);
-  std::vector<Key> floor(n, Key{-std::numeric_limits<double>::infinity(), 0, 0});
+  std::vector<EdgeKey> cached(n);
+  std::vector<EdgeKey> floor(n, EdgeKey{-std::numeric_limits<double>::infinity(), 0, 0});
   for (u32 p = 0; p < n; ++p) {
     if (seeds.exact[p]) {
       sink[p] = seeds.sink[p];
@@ -732,7 +735,7 @@ inline std::vector<MstEdge> boruvka_mst(MrTree& tree, const Seeds& seeds, int th
   }
 
   struct Choice {
-    Key key;
+    EdgeKey key;
     u32 src;
     u32 dst;
   };
@@ -790,7 +793,7 @@ inline std::vector<MstEdge> boruvka_mst(MrTree& tree, const Seeds& seeds, int th
     for (u32 c = 0; c < num; ++c) start[c + 1] += start[c];
     fill.assign(start.begin(), start.end() - 1);
     for (u32 p = 0; p < n; ++p) members[fill[dense[comp[p]]]++] = p;
-    choice.assign(num, Choice{Key{}, kNone, kNone});
+    choice.assign(num, Choice{EdgeKey{}, kNone, kNone});
     if (first_round) {
       for (u32 c = 0; c < num; ++c) {
         const u32 p = members[start[c]];
@@ -851,13 +854,13 @@ inline std::vector<MstEdge> boruvka_mst(MrTree& tree, const Seeds& seeds, int th
     tree.set_components(comp);
   }
   std::sort(mst.begin(), mst.end(), [](const MstEdge& x, const MstEdge& y) {
-    return make_key(x.w, x.a, x.b) < make_key(y.w, y.a, y.b);
+    return make_edge_key(x.w, x.a, x.b) < make_edge_key(y.w, y.a, y.b);
   });
   return mst;
 }
 
 /// Throws rvloss::invalid_argument naming the first out-of-range field of `params`.
-inline void check_params(const HdbscanParams& params) {
+inline void check_params(const HdbscanOptions& params) {
   require(params.min_cluster_size >= 2, "min_cluster_size", "must be >= 2, got ",
           params.min_cluster_size);
   require(params.min_samples >= 0, "min_samples", "must be >= 0 (0 = min_cluster_size), got ",
@@ -872,7 +875,7 @@ inline void check_params(const HdbscanParams& params) {
 }
 
 /// The package's effective `min_samples` for `n` points (checks n >= 2).
-inline int effective_min_samples(const HdbscanParams& params, Eigen::Index n) {
+inline int effective_min_samples(const HdbscanOptions& params, Eigen::Index n) {
   require(n >= 2, "points", "HDBSCAN needs at least 2 points, got ", n);
   require(n <= std::numeric_limits<int>::max() / 2, "points", "too many points: ", n);
   const int ms = params.min_samples == 0 ? params.min_cluster_size : params.min_samples;
@@ -881,7 +884,7 @@ inline int effective_min_samples(const HdbscanParams& params, Eigen::Index n) {
 
 /// Validated cloud -> sorted MST of its mutual reachability graph.
 template <class Cloud>
-std::vector<MstEdge> hdbscan_mst(const Cloud& points, const HdbscanParams& params) {
+std::vector<MstEdge> hdbscan_mst(const Cloud& points, const HdbscanOptions& params) {
   check_params(params);
   // Coordinates are used in double: beyond the double limit squared distances overflow.
   check_magnitude<double>(check_cloud(points, "points"), "points");
@@ -1008,7 +1011,7 @@ inline Condensed condense(const SingleLinkage& sl, u32 n, u32 min_cluster_size) 
 }
 
 /// Flat clustering from the condensed tree (the package's `get_clusters`).
-inline void select_clusters(const Condensed& ct, u32 n, const HdbscanParams& params,
+inline void select_clusters(const Condensed& ct, u32 n, const HdbscanOptions& params,
                             HdbscanResult& out) {
   const u32 k = ct.num_clusters;
   const std::size_t rows = ct.parent.size();
@@ -1170,7 +1173,7 @@ inline void select_clusters(const Condensed& ct, u32 n, const HdbscanParams& par
 /// to #P - 1, as the package does. Distances below about 1e-154 (whose squares underflow) count
 /// as 0, like duplicates.
 template <class Cloud>
-HdbscanResult hdbscan_full(const Cloud& points, const HdbscanParams& params = {}) {
+HdbscanResult hdbscan_full(const Cloud& points, const HdbscanOptions& params = {}) {
   using detail::hdb::u32;
   const std::vector<detail::hdb::MstEdge> mst = detail::hdb::hdbscan_mst(points, params);
   const auto n = static_cast<u32>(traits::size(points));
@@ -1185,7 +1188,7 @@ HdbscanResult hdbscan_full(const Cloud& points, const HdbscanParams& params = {}
 /// HDBSCAN labels of `points` (#P by 3): #P entries, -1 noise, clusters 0, 1, ... (see
 /// hdbscan_full() for errors and numbering).
 template <class Cloud>
-Eigen::VectorXi hdbscan(const Cloud& points, const HdbscanParams& params = {}) {
+Eigen::VectorXi hdbscan(const Cloud& points, const HdbscanOptions& params = {}) {
   return hdbscan_full(points, params).labels;
 }
 

@@ -1,7 +1,7 @@
 #pragma once
 /// \file cuda/rvloss.cuh
 /// The optional CUDA backend: rvloss::cuda::compute() and rvloss::cuda::refine() with the
-/// semantics and outputs of the CPU compute() and refine() (SEMANTICS.md), on device memory.
+/// semantics and outputs of the CPU compute() and refine() (docs/semantics.md), on device memory.
 /// Not included by rvloss.hpp. Compile it with nvcc (GPU), or with a host compiler and
 /// -DTHRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP -fopenmp (the same code on the CPU's cores,
 /// where device pointers are host pointers). Only the default policy (fixed voting step and k)
@@ -10,7 +10,7 @@
 ///
 /// Device entry points take row-major N x 3 float arrays and int32 labels (contiguous PyTorch
 /// tensors of shape (N, 3) and (N,)), and write into caller-provided device buffers
-/// (DeviceOutputs) or return owned ones (DeviceResult). Work is ordered on the Workspace's
+/// (DeviceOutputs) or return owned ones (DeviceResult). Work is ordered on the DeviceWorkspace's
 /// stream; the call returns once the outputs are enqueued (it waits on the stream a few times to
 /// size intermediate buffers). The host overloads take the CPU's arguments and return the CPU's
 /// Result<float> / RefineResult<float>.
@@ -75,7 +75,7 @@ struct DeviceRefineOutputs {
   float* free = nullptr;   ///< F'', L0 x 3
 };
 
-/// An owned device array (not drawn from a Workspace: it outlives the call).
+/// An owned device array (not drawn from a DeviceWorkspace: it outlives the call).
 template <class T>
 class DeviceArray {
  public:
@@ -93,7 +93,7 @@ class DeviceArray {
   ~DeviceArray() {
     try {
       if (p_) thrust::device_free(thrust::device_pointer_cast(p_));
-    } catch (...) {  // as ~Workspace: never terminate on a failed device
+    } catch (...) {  // as ~DeviceWorkspace: never terminate on a failed device
     }
   }
   T* data() const { return p_; }
@@ -129,8 +129,8 @@ struct RowNotFinite {
 };
 
 /// Checks a device cloud: not null, 1 <= n < 2^31 rows, finite.
-inline void check_device_cloud(Workspace& ws, const float* p, std::int64_t n, const char* name,
-                               bool source_rows = true) {
+inline void check_device_cloud(DeviceWorkspace& ws, const float* p, std::int64_t n,
+                               const char* name, bool source_rows = true) {
   rvloss::detail::require(p != nullptr, name, "is a null pointer");
   if (source_rows) {
     rvloss::detail::require(n > 0, name, "is empty");
@@ -151,7 +151,7 @@ inline void check_rigid_model(const Options& opt) {
 }
 
 /// The key-range check of rvloss::make_plan for the fixed step, on device clouds.
-inline void check_key_range(Workspace& ws, const float* P0, std::int64_t L0, const float* P1,
+inline void check_key_range(DeviceWorkspace& ws, const float* P0, std::int64_t L0, const float* P1,
                             std::int64_t L1, double step) {
   Buffer<float> x(ws, static_cast<std::uint64_t>(L0)), y(ws, static_cast<std::uint64_t>(L0)),
       z(ws, static_cast<std::uint64_t>(L0));
@@ -174,9 +174,10 @@ inline void check_key_range(Workspace& ws, const float* P0, std::int64_t L0, con
                           " m give bin indices beyond the 32-bit key range at step ", step);
 }
 
-/// Input checks of the device entry points (SEMANTICS.md "Inputs that are errors", as far as
+/// Input checks of the device entry points (docs/semantics.md "Inputs that are errors", as far as
 /// raw pointers allow: label arrays cannot be checked for length).
-inline void check_inputs(Workspace& ws, const DeviceInputs& in, const Options& opt, bool backward) {
+inline void check_inputs(DeviceWorkspace& ws, const DeviceInputs& in, const Options& opt,
+                         bool backward) {
   rvloss::detail::check_options(opt);
   check_rigid_model(opt);
   check_device_cloud(ws, in.P0, in.L0, "P0");
@@ -188,7 +189,7 @@ inline void check_inputs(Workspace& ws, const DeviceInputs& in, const Options& o
 }
 
 /// out or, when out is null, a buffer of `n` floats from `ws` held by `hold`.
-inline float* or_scratch(float* out, Workspace& ws, std::uint64_t n, Buffer<float>& hold) {
+inline float* or_scratch(float* out, DeviceWorkspace& ws, std::uint64_t n, Buffer<float>& hold) {
   if (out) return out;
   hold = Buffer<float>(ws, n);
   return hold.get();
@@ -218,7 +219,7 @@ struct ToUnsigned {
 /// RVLoss of device inputs `in` (see DeviceInputs) into caller-owned `out`, ordered on
 /// `ws.stream()`. Throws rvloss::invalid_argument on bad input (checked before any work).
 inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Options& opt,
-                    Workspace& ws) {
+                    DeviceWorkspace& ws) {
   using namespace detail;
   check_inputs(ws, in, opt, opt.bidirectional);
   rvloss::detail::require(out.loss != nullptr, "loss", "is a null pointer");
@@ -287,17 +288,17 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
                               l1 ? 1.0 / static_cast<double>(L1) : 0.0, out.loss});
 }
 
-/// As above, on `stream` with a Workspace of its own (allocates on every call: keep a
-/// Workspace across calls instead in a training loop). Returns when the outputs are written.
+/// As above, on `stream` with a DeviceWorkspace of its own (allocates on every call: keep a
+/// DeviceWorkspace across calls instead in a training loop). Returns when the outputs are written.
 inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Options& opt = {},
                     Stream stream = {}) {
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   compute(in, out, opt, ws);
   ws.synchronize();
 }
 
 /// RVLoss of device inputs `in` into device arrays owned by the result; returns when done.
-inline DeviceResult compute(const DeviceInputs& in, const Options& opt, Workspace& ws) {
+inline DeviceResult compute(const DeviceInputs& in, const Options& opt, DeviceWorkspace& ws) {
   DeviceResult r;
   const auto L0 = static_cast<std::size_t>(in.L0 > 0 ? in.L0 : 0);
   const auto L1 = static_cast<std::size_t>(opt.bidirectional && in.L1 > 0 ? in.L1 : 0);
@@ -323,16 +324,16 @@ inline DeviceResult compute(const DeviceInputs& in, const Options& opt, Workspac
   return r;
 }
 
-/// As above with a Workspace of its own on `stream`.
+/// As above with a DeviceWorkspace of its own on `stream`.
 inline DeviceResult compute(const DeviceInputs& in, const Options& opt = {}, Stream stream = {}) {
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   return compute(in, opt, ws);
 }
 
 /// Runoff vote of device inputs `in` (c1 unused) into caller-owned `out`, ordered on
 /// `ws.stream()`. Throws rvloss::invalid_argument on bad input.
 inline void refine(const DeviceInputs& in, const DeviceRefineOutputs& out, const Options& opt,
-                   Workspace& ws) {
+                   DeviceWorkspace& ws) {
   using namespace detail;
   check_inputs(ws, in, opt, false);
   rvloss::detail::require(out.rigid != nullptr, "rigid", "is a null pointer");
@@ -343,16 +344,16 @@ inline void refine(const DeviceInputs& in, const DeviceRefineOutputs& out, const
          opt.selection == Selection::consistency);
 }
 
-/// As above with a Workspace of its own on `stream`; returns when the outputs are written.
+/// As above with a DeviceWorkspace of its own on `stream`; returns when the outputs are written.
 inline void refine(const DeviceInputs& in, const DeviceRefineOutputs& out, const Options& opt = {},
                    Stream stream = {}) {
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   refine(in, out, opt, ws);
   ws.synchronize();
 }
 
 /// Runoff vote of device inputs `in` into device arrays owned by the result; returns when done.
-inline DeviceRefineResult refine(const DeviceInputs& in, const Options& opt, Workspace& ws) {
+inline DeviceRefineResult refine(const DeviceInputs& in, const Options& opt, DeviceWorkspace& ws) {
   DeviceRefineResult r;
   const auto L0 = static_cast<std::size_t>(in.L0 > 0 ? in.L0 : 0);
   r.rigid = DeviceArray<float>(3 * L0);
@@ -362,10 +363,10 @@ inline DeviceRefineResult refine(const DeviceInputs& in, const Options& opt, Wor
   return r;
 }
 
-/// As above with a Workspace of its own on `stream`.
+/// As above with a DeviceWorkspace of its own on `stream`.
 inline DeviceRefineResult refine(const DeviceInputs& in, const Options& opt = {},
                                  Stream stream = {}) {
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   return refine(in, opt, ws);
 }
 
@@ -383,15 +384,15 @@ std::vector<float> pack_rows(const Cloud& cloud) {
   return rows;
 }
 
-/// Uploads host data into a Workspace buffer.
+/// Uploads host data into a DeviceWorkspace buffer.
 template <class T>
-Buffer<T> upload(Workspace& ws, const T* host, std::size_t n) {
+Buffer<T> upload(DeviceWorkspace& ws, const T* host, std::size_t n) {
   Buffer<T> b(ws, n);
   to_device(ws, host, n, b.get());
   return b;
 }
 
-/// Host clouds and labels copied into Workspace buffers (with the host copies the transfers
+/// Host clouds and labels copied into DeviceWorkspace buffers (with the host copies the transfers
 /// read from), and the DeviceInputs that point at them.
 struct Uploaded {
   std::vector<float> p0, p1, f0;
@@ -404,7 +405,7 @@ struct Uploaded {
 /// Uploads `P0`, `P1`, `F0` (any float clouds with `traits`) and `c0`, `c1` (`c1` may be empty,
 /// then `in.c1` is null, as refine() allows).
 template <class CloudP0, class CloudP1, class CloudF0>
-Uploaded upload_inputs(Workspace& ws, const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
+Uploaded upload_inputs(DeviceWorkspace& ws, const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
                        const Eigen::Ref<const Eigen::VectorXi>& c0,
                        const Eigen::Ref<const Eigen::VectorXi>& c1) {
   Uploaded u;
@@ -429,7 +430,7 @@ Uploaded upload_inputs(Workspace& ws, const CloudP0& P0, const CloudP1& P1, cons
 }
 
 /// Downloads a row-major n x 3 device array into an Eigen matrix.
-inline Points<float> download_rows(Workspace& ws, const float* device, std::size_t n) {
+inline Points<float> download_rows(DeviceWorkspace& ws, const float* device, std::size_t n) {
   Eigen::Matrix<float, Eigen::Dynamic, 3, Eigen::RowMajor> rows(static_cast<Eigen::Index>(n), 3);
   to_host(ws, device, 3 * n, rows.data());
   return rows;
@@ -458,7 +459,7 @@ Result<float> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
   detail::check_rigid_model(opt);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
   const auto L1 = static_cast<std::size_t>(traits::size(P1));
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, c1);
   const DeviceResult d = compute(up.in, opt, ws);
 
@@ -492,7 +493,7 @@ RefineResult<float> refine(const CloudP0& P0, const CloudP1& P1, const CloudF0& 
   rvloss::detail::check_inputs(opt, P0, F0, c0, P1);
   detail::check_rigid_model(opt);
   const auto L0 = static_cast<std::size_t>(traits::size(P0));
-  Workspace ws(stream);
+  DeviceWorkspace ws(stream);
   const detail::Uploaded up = detail::upload_inputs(ws, P0, P1, F0, c0, Eigen::VectorXi());
   const DeviceRefineResult d = refine(up.in, opt, ws);
   RefineResult<float> r;

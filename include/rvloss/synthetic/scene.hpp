@@ -52,7 +52,7 @@ class SplitMix64 {
 };
 
 /// Parameters of make_scene(). Lengths in metres, angles in degrees, times in seconds.
-struct SceneParams {
+struct SceneOptions {
   /// Seed of the object layout and of the range noise.
   std::uint64_t seed = 1;
   /// Elevation channels of the rotating LiDAR, evenly spaced in [min, max] elevation.
@@ -84,6 +84,9 @@ struct SceneParams {
   /// Largest |yaw rate| of a turning vehicle (rad/s).
   double max_yaw_rate = 0.3;
 };
+
+/// Deprecated name of SceneOptions (rvloss 0.1), kept for one release.
+using SceneParams = SceneOptions;
 
 /// Kind of a scene object.
 enum class ObjectKind { kCar, kTruck, kWall, kBuilding, kPole };
@@ -267,7 +270,7 @@ inline double slab_hit(const CastBox& b, double dx, double dy, double dz, double
 /// for every hit within max_range (object_id -1 = ground), ordered by azimuth step then beam.
 /// The range is the exact hit distance along the unit direction (d), noise not applied.
 template <class Emit>
-void cast_sweep(const SceneParams& p, const std::vector<SceneObject>& objects, double t,
+void cast_sweep(const SceneOptions& p, const std::vector<SceneObject>& objects, double t,
                 Emit&& emit) {
   constexpr double kPi = 3.141592653589793;
   std::vector<CastBox> boxes;
@@ -323,27 +326,28 @@ void cast_sweep(const SceneParams& p, const std::vector<SceneObject>& objects, d
   }
 }
 
-inline void validate(const SceneParams& p) {
-  if (p.beams < 1) throw std::invalid_argument("SceneParams: beams must be >= 1");
-  if (p.azimuth_steps < 1) throw std::invalid_argument("SceneParams: azimuth_steps must be >= 1");
-  if (!(p.max_range > 0.0)) throw std::invalid_argument("SceneParams: max_range must be > 0");
+inline void validate(const SceneOptions& p) {
+  if (p.beams < 1) throw std::invalid_argument("SceneOptions: beams must be >= 1");
+  if (p.azimuth_steps < 1) throw std::invalid_argument("SceneOptions: azimuth_steps must be >= 1");
+  if (!(p.max_range > 0.0)) throw std::invalid_argument("SceneOptions: max_range must be > 0");
   if (!(p.sensor_height > 0.0))
-    throw std::invalid_argument("SceneParams: sensor_height must be > 0");
-  if (!(p.frame_dt >= 0.0)) throw std::invalid_argument("SceneParams: frame_dt must be >= 0");
-  if (!(p.range_noise >= 0.0)) throw std::invalid_argument("SceneParams: range_noise must be >= 0");
+    throw std::invalid_argument("SceneOptions: sensor_height must be > 0");
+  if (!(p.frame_dt >= 0.0)) throw std::invalid_argument("SceneOptions: frame_dt must be >= 0");
+  if (!(p.range_noise >= 0.0))
+    throw std::invalid_argument("SceneOptions: range_noise must be >= 0");
   if (p.num_cars < 0 || p.num_trucks < 0 || p.num_static < 0)
-    throw std::invalid_argument("SceneParams: object counts must be >= 0");
+    throw std::invalid_argument("SceneOptions: object counts must be >= 0");
   if (!(p.turning_fraction >= 0.0 && p.turning_fraction <= 1.0))
-    throw std::invalid_argument("SceneParams: turning_fraction must be in [0, 1]");
+    throw std::invalid_argument("SceneOptions: turning_fraction must be in [0, 1]");
   if (!(p.max_yaw_rate >= 0.0 && std::isfinite(p.max_yaw_rate)))
-    throw std::invalid_argument("SceneParams: max_yaw_rate must be finite and >= 0");
+    throw std::invalid_argument("SceneOptions: max_yaw_rate must be finite and >= 0");
 }
 
 /// Places the objects in a road frame rotated by a random angle: moving and parked vehicles in
 /// four lanes around the sensor, poles and walls along the kerbs, buildings behind them.
 /// An object that cannot be placed without overlap (0.3 m margin, swept over [0, frame_dt],
 /// 3 m clear of the sensor) after 200 tries is skipped.
-inline std::vector<SceneObject> place_objects(const SceneParams& p) {
+inline std::vector<SceneObject> place_objects(const SceneOptions& p) {
   constexpr double kPi = 3.141592653589793;
   constexpr double kMargin = 0.3;
   constexpr double kClearZone = 3.0;
@@ -459,7 +463,7 @@ struct SweepData {
   std::vector<int> ground;
 };
 
-inline SweepData render_sweep(const SceneParams& p, const std::vector<SceneObject>& objects,
+inline SweepData render_sweep(const SceneOptions& p, const std::vector<SceneObject>& objects,
                               double t, std::uint64_t noise_stream) {
   SweepData out;
   const std::size_t rays =
@@ -499,8 +503,8 @@ inline void copy_sweep(const SweepData& s, Eigen::MatrixX3d& P, Eigen::VectorXi&
 }
 
 /// Non-ground hits of one noise-free sweep, without storing them.
-inline Eigen::Index count_object_hits(const SceneParams& p, const std::vector<SceneObject>& objects,
-                                      double t) {
+inline Eigen::Index count_object_hits(const SceneOptions& p,
+                                      const std::vector<SceneObject>& objects, double t) {
   Eigen::Index n = 0;
   cast_sweep(p, objects, t, [&](double, double, double, double, int id) {
     if (id >= 0) ++n;
@@ -513,7 +517,7 @@ inline Eigen::Index count_object_hits(const SceneParams& p, const std::vector<Sc
 /// Renders two sweeps of the given `objects` (placed by the caller, e.g. boxes turning at known
 /// yaw rates) with the sensor and timing of `params` (its object counts are not used; its seed
 /// drives the range noise), as make_scene(params) renders the objects it places.
-inline ScenePair make_scene(const SceneParams& params, std::vector<SceneObject> objects) {
+inline ScenePair make_scene(const SceneOptions& params, std::vector<SceneObject> objects) {
   detail::validate(params);
   ScenePair out;
   out.objects = std::move(objects);
@@ -544,19 +548,19 @@ inline ScenePair make_scene(const SceneParams& params, std::vector<SceneObject> 
 /// range_noise is 0. With `keep_ground == false` every point has z >= 0.05 when range_noise is 0
 /// (boxes stand 0.05-0.3 m above the ground). `flow0` of a box point is the box's rigid motion
 /// over frame_dt (SceneObject::displacement). Throws std::invalid_argument on invalid params.
-inline ScenePair make_scene(const SceneParams& params) {
+inline ScenePair make_scene(const SceneOptions& params) {
   detail::validate(params);
   return make_scene(params, detail::place_objects(params));
 }
 
 /// Convenience: choose azimuth_steps so that each sweep has about `n` non-ground points.
-/// Starts from the default SceneParams (with `seed`) at 1800 azimuth steps, scales azimuth_steps
+/// Starts from the default SceneOptions (with `seed`) at 1800 azimuth steps, scales azimuth_steps
 /// by the ratio of `n` to the mean non-ground count of the two sweeps, and refines up to twice
 /// until the mean is within 3% of `n`. Returns the scene of the last azimuth_steps tried (ground
 /// removed, no noise). Requires n > 0.
 inline ScenePair make_scene_with_points(Eigen::Index n, std::uint64_t seed = 1) {
   if (n <= 0) throw std::invalid_argument("make_scene_with_points: n must be > 0");
-  SceneParams params;
+  SceneOptions params;
   params.seed = seed;
   const std::vector<SceneObject> objects = detail::place_objects(params);
   const double base =

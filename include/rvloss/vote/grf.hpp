@@ -28,7 +28,7 @@ constexpr std::uint32_t kNoHint = 0xffffffffu;
 /// Clusters of a source cloud with their voting parameters.
 struct VotePlan {
   ClusterIndex clusters;
-  std::vector<VoteParams> params;               ///< per cluster
+  std::vector<VoteOptions> params;              ///< per cluster
   std::vector<std::uint32_t> cluster_of;        ///< per position in `clusters.order`
   std::size_t max_votes = Options{}.max_votes;  ///< Options::max_votes of the call
 };
@@ -111,7 +111,7 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
       plan.cluster_of[pos] = static_cast<std::uint32_t>(c);
     }
     const auto size = static_cast<Eigen::Index>(ci.cluster_size(c));
-    const VoteParams vp =
+    const VoteOptions vp =
         policy.params(ClusterInfo{ci.labels[c], size, sum / static_cast<double>(size)}, opt);
     detail::require(std::isfinite(vp.step) && vp.step > 0, "voting_step",
                     "must be finite and > 0, got ", vp.step, " for cluster ", ci.labels[c]);

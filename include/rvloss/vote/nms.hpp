@@ -14,7 +14,7 @@
 
 namespace rvloss {
 
-/// SEMANTICS.md peak suppression: bin b survives unless a 3 x 3 neighbour n has
+/// docs/semantics.md peak suppression: bin b survives unless a 3 x 3 neighbour n has
 /// count(n) > count(b), or count(n) == count(b) and key(n) < key(b). Survivors are ranked by
 /// count descending then key ascending; the first k_eff = min(k, survivors) are kept.
 struct PeakNms {

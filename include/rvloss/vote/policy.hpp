@@ -5,11 +5,11 @@
 /// A policy is any type with
 ///   using votes_type = ...;   // vote container (votes.hpp contract)
 ///   using nms_type = ...;     // peak selection (nms.hpp contract)
-///   VoteParams params(const ClusterInfo& cluster, const Options& opt) const;
+///   VoteOptions params(const ClusterInfo& cluster, const Options& opt) const;
 /// Derive from DefaultPolicy and override what you need, e.g. a step that grows with range:
 ///
 ///   struct RangeStep : rvloss::DefaultPolicy {
-///     rvloss::VoteParams params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
+///     rvloss::VoteOptions params(const rvloss::ClusterInfo& c, const rvloss::Options& o) const {
 ///       return {o.voting_step * std::max(1.0, c.centroid.head<2>().norm() / 20.0), o.k};
 ///     }
 ///   };
@@ -31,17 +31,20 @@ struct ClusterInfo {
 };
 
 /// Voting parameters of one cluster.
-struct VoteParams {
+struct VoteOptions {
   double step;  ///< bin size in metres (> 0)
   int k;        ///< stage-1 candidates (>= 1)
 };
 
-/// The paper's and SEMANTICS.md's voting: fixed `opt.voting_step` and `opt.k` for every
+/// Deprecated name of VoteOptions (rvloss 0.1), kept for one release.
+using VoteParams = VoteOptions;
+
+/// The paper's and docs/semantics.md's voting: fixed `opt.voting_step` and `opt.k` for every
 /// cluster, sorted-key votes, 3 x 3 peak suppression.
 struct DefaultPolicy {
   using votes_type = SortedVotes;
   using nms_type = PeakNms;
-  VoteParams params(const ClusterInfo&, const Options& opt) const {
+  VoteOptions params(const ClusterInfo&, const Options& opt) const {
     return {opt.voting_step, opt.k};
   }
 };

@@ -1,6 +1,6 @@
 #pragma once
 /// \file vote/runoff.hpp
-/// The two-stage runoff vote and the free-form flow (SEMANTICS.md "Runoff vote").
+/// The two-stage runoff vote and the free-form flow (docs/semantics.md "Runoff vote").
 /// Stage 2: every point of a cluster votes once per stage-1 candidate t with the quantized
 /// NN(P_i + t, Q) - P_i; the cluster's rigid flow T is the top bin of those votes. The
 /// free-form flow is FF_i = NN(P_i + T_i, Q) - P_i. Options::selection and Options::rigid_model

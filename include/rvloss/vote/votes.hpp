@@ -1,7 +1,7 @@
 #pragma once
 /// \file vote/votes.hpp
 /// Sparse 2D vote containers. A vote is a quantized (dx, dy) motion, packed into a `Key`
-/// whose unsigned order equals the lexicographic order of the signed pair (ix, iy).
+/// (vote/keys.hpp) whose unsigned order equals the lexicographic order of the signed pair.
 ///
 /// Vote container contract (a policy; see `DefaultPolicy::votes_type`):
 ///   void clear();                         // drop all votes, keep capacity
@@ -18,37 +18,9 @@
 #include <unordered_map>
 #include <vector>
 
+#include "rvloss/vote/keys.hpp"
+
 namespace rvloss {
-
-using Key = std::uint64_t;
-
-/// Packs bin indices (ix, iy) into a key ordered like (ix, iy) lexicographically.
-constexpr Key make_key(std::int32_t ix, std::int32_t iy) {
-  return (Key{static_cast<std::uint32_t>(ix) ^ 0x80000000u} << 32) |
-         Key{static_cast<std::uint32_t>(iy) ^ 0x80000000u};
-}
-constexpr std::int32_t key_x(Key k) {
-  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k >> 32) ^ 0x80000000u);
-}
-constexpr std::int32_t key_y(Key k) {
-  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k) ^ 0x80000000u);
-}
-/// The key of the bin (ix + dx, iy + dy); the caller keeps indices inside the key range.
-constexpr Key shift_key(Key k, std::int32_t dx, std::int32_t dy) {
-  return make_key(key_x(k) + dx, key_y(k) + dy);
-}
-
-/// Largest |bin index| allowed, so that bins two cells away (3 x 3 windows of 3 x 3 windows)
-/// are keys too.
-constexpr double max_bin_index = static_cast<double>(std::numeric_limits<std::int32_t>::max() - 2);
-
-/// Bin index of a motion component `d` (metres) for bin size `step`: floor(d / step + 0.5).
-/// The caller keeps |d / step| inside the key range (see make_plan).
-inline std::int32_t quantize(double d, double step) {
-  const double v = d / step + 0.5;
-  const auto i = static_cast<std::int64_t>(v);  // truncation; floor is one less below zero
-  return static_cast<std::int32_t>(static_cast<double>(i) > v ? i - 1 : i);
-}
 
 /// A bin and its number of votes.
 struct Bin {

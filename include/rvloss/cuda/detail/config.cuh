@@ -20,12 +20,7 @@
 #define RVLOSS_CUDA_ON_GPU 0
 #endif
 
-#if defined(__CUDACC__)
-/// Marks functions that run on the device as well as on the host.
-#define RVLOSS_HD __host__ __device__
-#else
-#define RVLOSS_HD
-#endif
+#include "rvloss/util/host_device.hpp"  // RVLOSS_HD
 
 namespace rvloss {
 namespace cuda {

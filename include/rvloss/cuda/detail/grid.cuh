@@ -75,7 +75,7 @@ struct BlockBox {
 
 /// Bounding box of the `n` >= 1 points (x[i], y[i], z[i]) (blocks, then their merge: no
 /// dependence on scheduling).
-inline Box bounding_box(Workspace& ws, const float* x, const float* y, const float* z,
+inline Box bounding_box(DeviceWorkspace& ws, const float* x, const float* y, const float* z,
                         std::uint64_t n) {
   const std::uint64_t blocks = (n + kBoxBlock - 1) / kBoxBlock;
   Buffer<Box> boxes(ws, blocks);
@@ -217,7 +217,7 @@ struct CellKey {
 /// (metres; for tests), otherwise it adapts to the points.
 class Grid {
  public:
-  Grid(Workspace& ws, const float* p, const float* add, std::uint64_t n, double cell = 0)
+  Grid(DeviceWorkspace& ws, const float* p, const float* add, std::uint64_t n, double cell = 0)
       : x_(ws, n), y_(ws, n), z_(ws, n), index_(ws, n), cells_(ws, n), start_(ws, n + 1) {
     auto pol = policy(ws);
     const thrust::counting_iterator<std::uint64_t> first(0), last(n);

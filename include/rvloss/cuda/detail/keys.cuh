@@ -1,35 +1,23 @@
 #pragma once
 /// \file cuda/detail/keys.cuh
-/// Vote keys on the device: the same packing, quantization and ranking as votes.hpp
-/// (Key = (ix, iy) packed so that unsigned order is lexicographic order), callable from kernels.
+/// Vote keys on the device: the packing and quantization of vote/keys.hpp (one definition for
+/// both backends) and the ranking and binary searches of votes.hpp, callable from kernels.
 
 #include <cstdint>
 
 #include "rvloss/cuda/detail/config.cuh"
+#include "rvloss/vote/keys.hpp"
 
 namespace rvloss {
 namespace cuda {
 namespace detail {
 
-using Key = std::uint64_t;
-
-RVLOSS_HD inline Key make_key(std::int32_t ix, std::int32_t iy) {
-  return (Key{static_cast<std::uint32_t>(ix) ^ 0x80000000u} << 32) |
-         Key{static_cast<std::uint32_t>(iy) ^ 0x80000000u};
-}
-RVLOSS_HD inline std::int32_t key_x(Key k) {
-  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k >> 32) ^ 0x80000000u);
-}
-RVLOSS_HD inline std::int32_t key_y(Key k) {
-  return static_cast<std::int32_t>(static_cast<std::uint32_t>(k) ^ 0x80000000u);
-}
-
-/// floor(d / step + 0.5), as rvloss::quantize (|d / step| inside the key range).
-RVLOSS_HD inline std::int32_t quantize(double d, double step) {
-  const double v = d / step + 0.5;
-  const auto i = static_cast<std::int64_t>(v);
-  return static_cast<std::int32_t>(static_cast<double>(i) > v ? i - 1 : i);
-}
+// The packing and quantization of the CPU backend (vote/keys.hpp), callable from kernels.
+using rvloss::Key;
+using rvloss::key_x;
+using rvloss::key_y;
+using rvloss::make_key;
+using rvloss::quantize;
 
 /// Quantized xy motion from source point (px, py) to target point (qx, qy).
 RVLOSS_HD inline Key motion_key(float qx, float qy, float px, float py, double step) {

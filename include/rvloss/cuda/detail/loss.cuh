@@ -99,7 +99,7 @@ struct FinishLoss {
 };
 
 /// Sums the `n` terms into partial sums (sum_blocks(n) of them).
-inline void block_sums(Workspace& ws, const double* term, std::uint64_t n, double* partial) {
+inline void block_sums(DeviceWorkspace& ws, const double* term, std::uint64_t n, double* partial) {
   thrust::for_each(policy(ws), thrust::counting_iterator<std::uint64_t>(0),
                    thrust::counting_iterator<std::uint64_t>(sum_blocks(n)),
                    BlockSum{term, n, partial});

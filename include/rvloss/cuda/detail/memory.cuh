@@ -1,6 +1,6 @@
 #pragma once
 /// \file cuda/detail/memory.cuh
-/// Device memory of the CUDA backend: a caching Workspace (also Thrust's allocator for its
+/// Device memory of the CUDA backend: a caching DeviceWorkspace (also Thrust's allocator for its
 /// temporary storage), typed Buffers drawn from it, and host <-> device copies on its stream.
 
 #include <thrust/device_free.h>
@@ -24,18 +24,18 @@ namespace rvloss {
 namespace cuda {
 
 /// Device memory and stream of the backend's calls. Freed blocks are cached and reused, so a
-/// Workspace kept across calls (one per training process and stream) allocates nothing after
+/// DeviceWorkspace kept across calls (one per training process and stream) allocates nothing after
 /// the first call of a given size. Allocation is thread-safe (Thrust's OMP system allocates from
-/// its worker threads); the calls of the backend on one Workspace must not overlap.
-class Workspace {
+/// its worker threads); the calls of the backend on one DeviceWorkspace must not overlap.
+class DeviceWorkspace {
  public:
   using value_type = char;
 
   /// Work ordered on `stream` (ignored on host device systems).
-  explicit Workspace(Stream stream = {}) : stream_(stream) {}
-  Workspace(const Workspace&) = delete;
-  Workspace& operator=(const Workspace&) = delete;
-  ~Workspace() {
+  explicit DeviceWorkspace(Stream stream = {}) : stream_(stream) {}
+  DeviceWorkspace(const DeviceWorkspace&) = delete;
+  DeviceWorkspace& operator=(const DeviceWorkspace&) = delete;
+  ~DeviceWorkspace() {
     try {
       release();
     } catch (...) {  // a failed device (reported by the call that met it) must not terminate
@@ -109,10 +109,13 @@ class Workspace {
   mutable std::mutex mutex_;
 };
 
+/// Deprecated name of DeviceWorkspace (rvloss 0.1), kept for one release.
+using Workspace = DeviceWorkspace;
+
 namespace detail {
 
 /// Thrust execution policy on `ws`'s stream, temporaries from `ws`.
-inline auto policy(Workspace& ws) {
+inline auto policy(DeviceWorkspace& ws) {
 #if RVLOSS_CUDA_ON_GPU
   return thrust::cuda::par_nosync(ws).on(ws.stream());
 #else
@@ -120,12 +123,13 @@ inline auto policy(Workspace& ws) {
 #endif
 }
 
-/// `n` elements of `T` in device memory drawn from a Workspace, returned to it on destruction.
+/// `n` elements of `T` in device memory drawn from a DeviceWorkspace, returned to it on
+/// destruction.
 template <class T>
 class Buffer {
  public:
   Buffer() = default;
-  Buffer(Workspace& ws, std::size_t n)
+  Buffer(DeviceWorkspace& ws, std::size_t n)
       : ws_(&ws), n_(n), p_(reinterpret_cast<T*>(ws.allocate(bytes(n)))) {}
   Buffer(Buffer&& o) noexcept : ws_(o.ws_), n_(o.n_), p_(o.p_) { o.p_ = nullptr; }
   Buffer& operator=(Buffer&& o) noexcept {
@@ -145,14 +149,14 @@ class Buffer {
 
  private:
   static std::ptrdiff_t bytes(std::size_t n) { return static_cast<std::ptrdiff_t>(n * sizeof(T)); }
-  Workspace* ws_ = nullptr;
+  DeviceWorkspace* ws_ = nullptr;
   std::size_t n_ = 0;
   T* p_ = nullptr;
 };
 
 /// Copies `n` elements from device to host; returns when they have arrived.
 template <class T>
-void to_host(Workspace& ws, const T* device, std::size_t n, T* host) {
+void to_host(DeviceWorkspace& ws, const T* device, std::size_t n, T* host) {
   if (n == 0) return;
 #if RVLOSS_CUDA_ON_GPU
   check_cuda(cudaMemcpyAsync(host, device, n * sizeof(T), cudaMemcpyDefault, ws.stream()),
@@ -165,9 +169,9 @@ void to_host(Workspace& ws, const T* device, std::size_t n, T* host) {
 }
 
 /// Copies `n` elements from host to device, ordered on the stream; `host` must stay valid
-/// until the stream reaches the copy (to_host or Workspace::synchronize).
+/// until the stream reaches the copy (to_host or DeviceWorkspace::synchronize).
 template <class T>
-void to_device(Workspace& ws, const T* host, std::size_t n, T* device) {
+void to_device(DeviceWorkspace& ws, const T* host, std::size_t n, T* device) {
   if (n == 0) return;
 #if RVLOSS_CUDA_ON_GPU
   check_cuda(cudaMemcpyAsync(device, host, n * sizeof(T), cudaMemcpyDefault, ws.stream()),
@@ -180,7 +184,7 @@ void to_device(Workspace& ws, const T* host, std::size_t n, T* device) {
 
 /// The element `i` of a device array, on the host.
 template <class T>
-T read(Workspace& ws, const T* device, std::size_t i = 0) {
+T read(DeviceWorkspace& ws, const T* device, std::size_t i = 0) {
   T v{};
   to_host(ws, device + i, 1, &v);
   return v;

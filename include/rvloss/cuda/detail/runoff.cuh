@@ -1,6 +1,6 @@
 #pragma once
 /// \file cuda/detail/runoff.cuh
-/// The runoff vote of one direction on the device (SEMANTICS.md "Runoff vote"): clusters by
+/// The runoff vote of one direction on the device (docs/semantics.md "Runoff vote"): clusters by
 /// sorting labels, stage-1 guided NN motions and their candidates, stage-2 votes flat over all
 /// (cluster, point, candidate) triples, the per-cluster winner, and the free-form NN.
 /// Memory is O(#points x k).
@@ -57,7 +57,8 @@ struct StartsCluster {
   }
 };
 
-inline DeviceClusters make_clusters(Workspace& ws, const std::int32_t* labels, std::uint32_t n) {
+inline DeviceClusters make_clusters(DeviceWorkspace& ws, const std::int32_t* labels,
+                                    std::uint32_t n) {
   auto pol = policy(ws);
   DeviceClusters dc{Buffer<std::uint32_t>(ws, n), Buffer<std::uint32_t>(ws, n),
                     Buffer<std::uint32_t>(), 0};
@@ -232,7 +233,7 @@ struct KeyOfRank {
 /// `labels` (n), against the grid `q`, bin size `step` (m), `k` stage-1 candidates. Writes
 /// `rigid` and `free` (row-major n x 3). With `consistency` the rigid flow is the most
 /// consistent candidate (Selection::consistency) instead of the top stage-2 bin.
-inline void runoff(Workspace& ws, const float* p, const float* g, const std::int32_t* labels,
+inline void runoff(DeviceWorkspace& ws, const float* p, const float* g, const std::int32_t* labels,
                    std::uint32_t n, const GridView& q, double step, std::uint32_t k, float* rigid,
                    float* free, bool consistency = false) {
   auto pol = policy(ws);

@@ -4,7 +4,7 @@
 /// cluster then key and run-length counted into bins; the 3 x 3 peak suppression looks its
 /// neighbours up in the cluster's sorted keys; the segmented top-k sorts the survivors by
 /// (cluster, count descending, key ascending); the stage-2 winner is a reduce-by-key over the
-/// cluster's bins. The same rules as votes.hpp and nms.hpp (SEMANTICS.md steps 3-5).
+/// cluster's bins. The same rules as votes.hpp and nms.hpp (docs/semantics.md steps 3-5).
 
 #include <thrust/binary_search.h>
 #include <thrust/copy.h>
@@ -46,7 +46,7 @@ struct Histogram {
 
 /// Counts the `n` votes (cluster[v], key[v]) of `nc` clusters (each with at least one vote);
 /// sorts both arrays in place.
-inline Histogram histogram(Workspace& ws, std::uint32_t* cluster, Key* key, std::uint64_t n,
+inline Histogram histogram(DeviceWorkspace& ws, std::uint32_t* cluster, Key* key, std::uint64_t n,
                            std::uint32_t nc) {
   auto pol = policy(ws);
   thrust::stable_sort_by_key(pol, key, key + n, cluster);
@@ -130,7 +130,7 @@ struct KEff {
 };
 
 /// Peak suppression and top-k of every cluster of `h` (`nc` clusters, k >= 1).
-inline Candidates select_candidates(Workspace& ws, const Histogram& h, std::uint32_t nc,
+inline Candidates select_candidates(DeviceWorkspace& ws, const Histogram& h, std::uint32_t nc,
                                     std::uint32_t k) {
   auto pol = policy(ws);
   const std::uint64_t n = h.size;
@@ -189,7 +189,7 @@ struct BetterBin {
 };
 
 /// The top bin of every cluster of `h` (each has at least one bin) into out[c].
-inline void top_bins(Workspace& ws, const Histogram& h, std::uint32_t nc, Key* out) {
+inline void top_bins(DeviceWorkspace& ws, const Histogram& h, std::uint32_t nc, Key* out) {
   auto pol = policy(ws);
   Buffer<std::uint32_t> counts(ws, nc);
   const auto values = thrust::make_zip_iterator(thrust::make_tuple(h.key.get(), h.count.get()));
