@@ -22,6 +22,7 @@ add_executable(rvloss_tests
   points/test_points.cpp
   synthetic/test_scene.cpp
   util/test_parallel.cpp
+  util/test_timing.cpp
   viz/test_bev.cpp
   vote/test_clusters.cpp
   vote/test_grf.cpp

@@ -327,4 +327,11 @@ TEST_CASE("compute: stage times are non-negative and add up to at most the whole
     CHECK(t.backward_nn > 0);
     CHECK(t.trees + t.stage1 + t.vote1 + t.stage2 + t.free + t.backward_nn + t.loss <= t.total);
   }
+  // The forward loss term is timed too: one direction alone spends time in `loss`.
+  rvloss::Options one_way;
+  one_way.bidirectional = false;
+  const rvloss::Timings t = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, one_way).timings;
+  CHECK(t.loss > 0);
+  CHECK(t.backward_nn == 0);
+  CHECK(t.trees + t.stage1 + t.vote1 + t.stage2 + t.free + t.loss <= t.total);
 }

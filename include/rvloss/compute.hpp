@@ -13,6 +13,7 @@
 #include "rvloss/ann/spatial_order.hpp"
 #include "rvloss/options.hpp"
 #include "rvloss/points/traits.hpp"
+#include "rvloss/result.hpp"
 #include "rvloss/util/parallel.hpp"
 #include "rvloss/vote/grf.hpp"
 #include "rvloss/vote/loss.hpp"
@@ -20,20 +21,6 @@
 #include "rvloss/vote/runoff.hpp"
 
 namespace rvloss {
-
-/// Loss, gradient and pseudo labels. Shapes: L0 = #P0, L1 = #P1; metres.
-template <class Scalar>
-struct Result {
-  Scalar loss = 0;        ///< loss0 + loss1 (loss0 alone when not bidirectional)
-  Points<Scalar> grad;    ///< dloss/dF0, L0 by 3
-  Points<Scalar> rigid0;  ///< T0'', L0 by 3 (z = 0)
-  Points<Scalar> free0;   ///< F0'', L0 by 3
-  Points<Scalar> flow1;   ///< F1 = -F0[nn], L1 by 3 (empty when not bidirectional)
-  Points<Scalar> rigid1;  ///< T1'', L1 by 3 (empty when not bidirectional)
-  Points<Scalar> free1;   ///< F1'', L1 by 3 (empty when not bidirectional)
-  Eigen::VectorXi nn;     ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|, L1 (empty likewise)
-  Timings timings;
-};
 
 namespace detail {
 
@@ -47,109 +34,134 @@ struct ComputeStorage {
   Result<Scalar> result;
 };
 
-/// compute() into `s.result`. With `keep` the trees keep their build buffers for the next call.
-template <class Scalar, class CloudP0, class CloudP1, class CloudF0, class Policy>
-void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const CloudP1& P1,
-                  const CloudF0& F0, const Eigen::Ref<const Eigen::VectorXi>& c0,
-                  const Eigen::Ref<const Eigen::VectorXi>& c1, const Options& opt,
-                  const Policy& policy) {
-  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
-  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP0>>::value &&
-                    std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
-                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
-                "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
-  const auto start = std::chrono::steady_clock::now();
-  const double magnitude = check_inputs(opt, P0, F0, c0, P1, c1);
-
-  Result<Scalar>& r = s.result;
-  r.loss = 0;
-  r.timings = {};
-  Timings& t = r.timings;
-  const Eigen::Index L0 = traits::size(P0), L1 = traits::size(P1);
-  const int nt = resolve_threads(opt.num_threads);
-
-  // |P1 - P0| bounds every motion of both directions; the plans check it against each step.
+/// Vote plans (Fig. 2, the clusters): the plans of both clouds (cluster index, per-cluster step),
+/// checked against |P1 - P0|, which bounds every motion of both directions.
+template <class CloudP0, class CloudP1, class Policy>
+void plan_votes(VotePlan& plan0, VotePlan& plan1, const CloudP0& P0, const CloudP1& P1,
+                const Eigen::Ref<const Eigen::VectorXi>& c0,
+                const Eigen::Ref<const Eigen::VectorXi>& c1, const Options& opt,
+                const Policy& policy, double magnitude, int nt) {
   const double bound = motion_bound(P0, P1);
-  VotePlan plan0, plan1;
   parallel_for(opt.bidirectional ? 2 : 1, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t side = b; side < e; ++side) {
       if (side == 0) plan0 = make_plan(P0, c0, opt, policy, bound, magnitude);
       if (side == 1) plan1 = make_plan(P1, c1, opt, policy, bound, magnitude);
     }
   });
+}
 
-  // The trees over P1, and for the backward direction over P0 + F0 and P0, built concurrently.
-  // With several threads the tree over P0 (not needed before the forward vote) is built beside
-  // the backward NN instead, so that no thread waits while it alone is built.
-  const bool beside = opt.bidirectional && nt > 1;
-  auto t0 = std::chrono::steady_clock::now();
-  const std::size_t trees = opt.bidirectional ? (beside ? 2 : 3) : 1;
+/// Trees: the KD-trees over P1 and, for the backward direction, over P0 + F0 and P0, built
+/// concurrently. With `beside` the tree over P0 (not needed before the forward vote) is left to
+/// backward_nn(), which builds it beside its queries so that no thread waits.
+template <class Scalar, class CloudP0, class CloudP1, class CloudF0>
+void build_trees(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const CloudP1& P1,
+                 const CloudF0& F0, bool bidirectional, bool beside, int nt, Timings& t) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  const StageTimer timer(t.trees);
+  const Eigen::Index L0 = traits::size(P0);
+  const std::size_t trees = bidirectional ? (beside ? 2 : 3) : 1;
   parallel_for(trees, nt, 1, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t which = b; which < e; ++which) {
-      KdTree<Scalar>& tree = which == 0 ? s.tree1 : which == 1 ? s.warped : s.tree0;
-      if (which == 0) tree.rebuild(P1, keep);
+      if (which == 0) s.tree1.rebuild(P1, keep);
       if (which == 1)
-        tree.rebuild(
+        s.warped.rebuild(
             L0, [&](Eigen::Index i) -> Vec3 { return traits::point(P0, i) + traits::point(F0, i); },
             keep);
-      if (which == 2) tree.rebuild(P0, keep);
+      if (which == 2) s.tree0.rebuild(P0, keep);
     }
   });
-  t.trees += seconds_since(t0);
+}
 
-  // The backward NN comes first: its answers seed both stage-1 searches. The backward query
-  // P1_j + F1_j = P1_j - F0[nn_j] lies within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j
-  // with nn_j = i puts P1_j near the forward query P0_i + F0_i.
-  s.hints0.clear();
-  if (opt.bidirectional) {
-    t0 = std::chrono::steady_clock::now();
-    std::vector<std::uint32_t>& nn = s.nn;
-    nn.resize(static_cast<std::size_t>(L1));
-    s.tree1.leaf_order(s.order1);
-    const auto query = [&](std::size_t j) {
-      return traits::point(P1, static_cast<Eigen::Index>(j));
-    };
-    if (!beside) {
-      s.warped.nearest_batch(nn.size(), query, nn.data(), nt, s.order1.data());
-    } else {
-      // Work item 0 builds the tree over P0, the others are chunks of the NN queries; the
-      // step's time is shared between trees and backward NN in proportion to their work.
-      constexpr std::size_t chunk = 1024;
-      const std::size_t chunks = (nn.size() + chunk - 1) / chunk;
-      double build = 0;
-      std::vector<double> busy(static_cast<std::size_t>(nt), 0.0);
-      parallel_for(chunks + 1, nt, 1, [&](std::size_t b, std::size_t e, int tid) {
-        for (std::size_t item = b; item < e; ++item) {
-          const auto t_item = std::chrono::steady_clock::now();
-          if (item == 0) {
-            s.tree0.rebuild(P0, keep);
-            build = seconds_since(t_item);
-            continue;
-          }
-          const std::size_t first = (item - 1) * chunk;
-          s.warped.nearest_batch(std::min(chunk, nn.size() - first), query, nn.data(), 1,
-                                 s.order1.data() + first);
-          busy[static_cast<std::size_t>(tid)] += seconds_since(t_item);
+/// Backward NN: nn_j = argmin_i |P1_j - (P0_i + F0_i)| and F1 = -F0[nn]. It comes
+/// first because its answers seed both stage-1 searches: the backward query P1_j + F1_j lies
+/// within |P1_j - (P0 + F0)[nn_j]| of P0[nn_j], and a j with nn_j = i puts P1_j near the forward
+/// query P0_i + F0_i (`s.hints0`). With `beside`, work item 0 builds the tree over P0 and the
+/// step's time is shared between trees and backward NN in proportion to their work.
+template <class Scalar, class CloudP0, class CloudP1, class CloudF0>
+void backward_nn(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const CloudP1& P1,
+                 const CloudF0& F0, bool beside, int nt, Timings& t) {
+  Result<Scalar>& r = s.result;
+  const StageTimer timer(t.backward_nn);
+  const Eigen::Index L0 = traits::size(P0), L1 = traits::size(P1);
+  std::vector<std::uint32_t>& nn = s.nn;
+  nn.resize(static_cast<std::size_t>(L1));
+  s.tree1.leaf_order(s.order1);
+  const auto query = [&](std::size_t j) { return traits::point(P1, static_cast<Eigen::Index>(j)); };
+  if (!beside) {
+    s.warped.nearest_batch(nn.size(), query, nn.data(), nt, s.order1.data());
+  } else {
+    constexpr std::size_t chunk = 1024;
+    const std::size_t chunks = (nn.size() + chunk - 1) / chunk;
+    double build = 0;
+    std::vector<double> busy(static_cast<std::size_t>(nt), 0.0);
+    parallel_for(chunks + 1, nt, 1, [&](std::size_t b, std::size_t e, int tid) {
+      for (std::size_t item = b; item < e; ++item) {
+        const auto t_item = std::chrono::steady_clock::now();
+        if (item == 0) {
+          s.tree0.rebuild(P0, keep);
+          build = seconds_since(t_item);
+          continue;
         }
-      });
-      double searching = 0;
-      for (const double b : busy) searching += b;
-      const double share = seconds_since(t0) * build / std::max(build + searching, 1e-12);
-      t.trees += share;
-      t.backward_nn -= share;
-    }
-    r.nn.resize(L1);
-    r.flow1.resize(L1, 3);
-    s.hints0.assign(static_cast<std::size_t>(L0), kNoHint);
-    for (Eigen::Index j = 0; j < L1; ++j) {
-      const std::uint32_t i = nn[static_cast<std::size_t>(j)];
-      r.nn[j] = static_cast<int>(i);
-      r.flow1.row(j) = -traits::point(F0, r.nn[j]).transpose();
-      if (s.hints0[i] == kNoHint) s.hints0[i] = static_cast<std::uint32_t>(j);
-    }
-    if (!keep) s.warped.clear();  // its memory serves the rest of the call
-    t.backward_nn += seconds_since(t0);
-    t.nn_queries += nn.size();
+        const std::size_t first = (item - 1) * chunk;
+        s.warped.nearest_batch(std::min(chunk, nn.size() - first), query, nn.data(), 1,
+                               s.order1.data() + first);
+        busy[static_cast<std::size_t>(tid)] += seconds_since(t_item);
+      }
+    });
+    double searching = 0;
+    for (const double b : busy) searching += b;
+    const double share = timer.elapsed() * build / std::max(build + searching, 1e-12);
+    t.trees += share;
+    t.backward_nn -= share;
+  }
+  r.nn.resize(L1);
+  r.flow1.resize(L1, 3);
+  s.hints0.assign(static_cast<std::size_t>(L0), kNoHint);
+  for (Eigen::Index j = 0; j < L1; ++j) {
+    const std::uint32_t i = nn[static_cast<std::size_t>(j)];
+    r.nn[j] = static_cast<int>(i);
+    r.flow1.row(j) = -traits::point(F0, r.nn[j]).transpose();
+    if (s.hints0[i] == kNoHint) s.hints0[i] = static_cast<std::uint32_t>(j);
+  }
+  if (!keep) s.warped.clear();  // its memory serves the rest of the call
+  t.nn_queries += nn.size();
+}
+
+/// Gradient scatter: the backward gradient flows to F0 through F1_j = -F0[nn_j], with a minus sign.
+template <class Scalar>
+void scatter_backward_gradient(ComputeStorage<Scalar>& s) {
+  const Eigen::VectorXi& nn = s.result.nn;
+  for (Eigen::Index j = 0; j < nn.size(); ++j) s.grad.row(nn[j]) -= s.grad1.row(j);
+}
+
+/// compute() into `s.result`, step by step as in the paper's Fig. 2 and Algorithm 1: vote
+/// plans, trees, backward NN, forward vote (runoff of P0 towards P1 along F0) and its loss,
+/// backward vote (P1 towards P0 along F1) and its loss, gradient scatter. With `keep` the trees
+/// keep their build buffers for the next call.
+template <class Scalar, class CloudP0, class CloudP1, class CloudF0, class Policy>
+void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const CloudP1& P1,
+                  const CloudF0& F0, const Eigen::Ref<const Eigen::VectorXi>& c0,
+                  const Eigen::Ref<const Eigen::VectorXi>& c1, const Options& opt,
+                  const Policy& policy) {
+  static_assert(std::is_same<Scalar, traits::scalar_t<CloudP0>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
+                    std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
+                "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
+  Result<Scalar>& r = s.result;
+  r.loss = 0;
+  r.timings = {};
+  Timings& t = r.timings;
+  const StageTimer whole(t.total);
+  const double magnitude = check_inputs(opt, P0, F0, c0, P1, c1);
+  const int nt = resolve_threads(opt.num_threads);
+  const bool bidirectional = opt.bidirectional, beside = bidirectional && nt > 1;
+
+  VotePlan plan0, plan1;
+  plan_votes(plan0, plan1, P0, P1, c0, c1, opt, policy, magnitude, nt);
+  build_trees(s, keep, P0, P1, F0, bidirectional, beside, nt, t);
+  s.hints0.clear();
+  if (bidirectional) {
+    backward_nn(s, keep, P0, P1, F0, beside, nt, t);
   } else {
     r.nn.resize(0);
     r.flow1.resize(0, 3);
@@ -157,9 +169,9 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     r.free1.resize(0, 3);
   }
 
-  // Queries go in the trees' leaf orders of their source clouds, so that consecutive queries
-  // are close and each answer seeds the next search well.
-  if (opt.bidirectional)
+  // Forward vote. Queries go in the trees' leaf orders of their source clouds, so that
+  // consecutive queries are close and each answer seeds the next search well.
+  if (bidirectional)
     s.tree0.leaf_order(s.order0);
   else
     s.order0 = spatial_order(P0);
@@ -169,20 +181,21 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     s.runoff = RunoffStorage<Scalar>();
     s.tree1.clear();
   }
-  double loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad);
+  double loss = 0;
+  {
+    const StageTimer timer(t.loss);
+    loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad);
+  }
 
-  if (opt.bidirectional) {
+  if (bidirectional) {
     runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff,
            opt);
-    t0 = std::chrono::steady_clock::now();
+    const StageTimer timer(t.loss);
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1);
-    // F1_j = -F0[nn_j]: the backward gradient flows to F0 with a minus sign.
-    for (Eigen::Index j = 0; j < L1; ++j) s.grad.row(r.nn[j]) -= s.grad1.row(j);
-    t.loss += seconds_since(t0);
+    scatter_backward_gradient(s);
   }
   r.loss = static_cast<Scalar>(loss);
   r.grad = s.grad.template cast<Scalar>();
-  t.total = seconds_since(start);
 }
 
 }  // namespace detail

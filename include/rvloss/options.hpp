@@ -67,21 +67,4 @@ struct Options {
   std::size_t max_votes = std::size_t{1} << 24;
 };
 
-/// Wall-clock seconds spent in each stage (both directions summed), and the number of NN searches.
-/// Where two stages run side by side (the tree over P0 beside the backward NN, with several
-/// threads), their common time is shared in proportion to the work of each.
-struct Timings {
-  double trees = 0;            ///< building the KD-trees
-  double stage1 = 0;           ///< guided NN queries and their quantization
-  double vote1 = 0;            ///< stage-1 histograms, NMS and top-k
-  double stage2 = 0;           ///< candidate NN queries and the stage-2 vote
-  double free = 0;             ///< free-form NN queries
-  double se2 = 0;              ///< the yaw fits of RigidModel::se2, their NN queries included
-  double backward_nn = 0;      ///< nn_j = argmin_i |P1_j - (P0_i + F0_i)|
-  double loss = 0;             ///< loss and gradient
-  double total = 0;            ///< the whole call
-  std::size_t nn_queries = 0;  ///< exact NN searches made (guided, stage 2, free form, se2,
-                               ///< backward)
-};
-
 }  // namespace rvloss

@@ -3,13 +3,13 @@
 /// rvloss::refine(): the runoff vote as offline refinement of a predicted flow.
 
 #include <Eigen/Core>
-#include <chrono>
 #include <type_traits>
 
 #include "rvloss/ann/kdtree.hpp"
 #include "rvloss/ann/spatial_order.hpp"
 #include "rvloss/options.hpp"
 #include "rvloss/points/traits.hpp"
+#include "rvloss/result.hpp"
 #include "rvloss/vote/grf.hpp"
 #include "rvloss/vote/policy.hpp"
 #include "rvloss/vote/runoff.hpp"
@@ -37,17 +37,16 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
                     std::is_same<Scalar, traits::scalar_t<CloudP1>>::value &&
                     std::is_same<Scalar, traits::scalar_t<CloudF0>>::value,
                 "rvloss::refine: P0, P1 and F0 must have the same scalar type (a Workspace's)");
-  const auto start = std::chrono::steady_clock::now();
-  const double magnitude = check_inputs(opt, P0, F0, c0, P1);
-
   r.timings = {};
+  const StageTimer whole(r.timings.total);
+  const double magnitude = check_inputs(opt, P0, F0, c0, P1);
   const VotePlan plan = make_plan(P0, c0, opt, policy, motion_bound(P0, P1), magnitude);
-  auto t0 = std::chrono::steady_clock::now();
-  tree1.rebuild(P1, keep);
-  r.timings.trees += seconds_since(t0);
+  {
+    const StageTimer timer(r.timings.trees);
+    tree1.rebuild(P1, keep);
+  }
   runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
          spatial_order(P0), {}, storage, opt);
-  r.timings.total = seconds_since(start);
 }
 
 }  // namespace detail

@@ -18,6 +18,7 @@
 #include <optional>
 #include <rvloss/errors.hpp>
 #include <rvloss/options.hpp>
+#include <rvloss/result.hpp>
 #include <string>
 #include <type_traits>
 #include <utility>

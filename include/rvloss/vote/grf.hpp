@@ -16,6 +16,7 @@
 #include "rvloss/points/checks.hpp"
 #include "rvloss/points/traits.hpp"
 #include "rvloss/util/parallel.hpp"
+#include "rvloss/util/timing.hpp"
 #include "rvloss/vote/clusters.hpp"
 #include "rvloss/vote/policy.hpp"
 #include "rvloss/vote/votes.hpp"
@@ -46,10 +47,6 @@ struct Candidates {
 };
 
 namespace detail {
-
-inline double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
 
 /// Bound on |Q - P| in x and y over all pairs of points: every motion any stage of a runoff
 /// vote of P against Q (or of Q against P) can produce lies within it, in metres.

@@ -9,7 +9,6 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <atomic>
-#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -21,6 +20,7 @@
 #include "rvloss/options.hpp"
 #include "rvloss/points/checks.hpp"
 #include "rvloss/points/traits.hpp"
+#include "rvloss/result.hpp"
 #include "rvloss/util/parallel.hpp"
 #include "rvloss/vote/grf.hpp"
 #include "rvloss/vote/votes.hpp"
@@ -415,27 +415,30 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
           " entries for a cloud of ", n_slots, " points");
 
   // Stage 1: guided queries in slot order; the points are copied into that order once.
-  auto t0 = std::chrono::steady_clock::now();
   std::vector<std::uint32_t>& row_of = s.row_of;  // slot -> row of P
-  visit_order(plan, spatial, row_of, s.pos_of, s.cursor);
-  for (std::uint32_t& r : row_of) r = ci.order[r];
   std::vector<std::uint32_t>& nn1 = s.nn1;
-  guided_motions(P, Q, G, plan, nt, row_of, nn1, s.keys1, hints.empty() ? nullptr : hints.data());
   std::vector<Vec3>& ps = s.ps;
-  ps.resize(n_slots);
-  for (std::size_t slot = 0; slot < n_slots; ++slot)
-    ps[slot] = traits::point(P, static_cast<Eigen::Index>(row_of[slot]));
-  t.stage1 += seconds_since(t0);
+  {
+    const StageTimer timer(t.stage1);
+    visit_order(plan, spatial, row_of, s.pos_of, s.cursor);
+    for (std::uint32_t& r : row_of) r = ci.order[r];
+    guided_motions(P, Q, G, plan, nt, row_of, nn1, s.keys1, hints.empty() ? nullptr : hints.data());
+    ps.resize(n_slots);
+    for (std::size_t slot = 0; slot < n_slots; ++slot)
+      ps[slot] = traits::point(P, static_cast<Eigen::Index>(row_of[slot]));
+  }
 
-  // Slots hold the same clusters as positions, so the histograms see the same votes.
-  t0 = std::chrono::steady_clock::now();
-  const Candidates cand = select_candidates(plan, s.keys1, policy, nt);
-  t.vote1 += seconds_since(t0);
+  // Stage-1 vote: histograms, NMS and top-k. Slots hold the same clusters as positions, so the
+  // histograms see the same votes.
+  const Candidates cand = [&] {
+    const StageTimer timer(t.vote1);
+    return select_candidates(plan, s.keys1, policy, nt);
+  }();
 
   // Stage 2 queries, point by point over all clusters (chunks of about 2048 queries), so that
   // large clusters spread over threads. Cluster c owns votes [block[c], block[c + 1]); vote idx *
   // k_c + j of its block is its slot idx shifted by candidate j.
-  t0 = std::chrono::steady_clock::now();
+  StageTimer stage2(t.stage2);
   std::vector<std::size_t>& block = s.block;
   block.assign(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
@@ -551,12 +554,13 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       }
     }
   });
-  t.stage2 += seconds_since(t0);
+  stage2.stop();
   t.nn_queries += n_slots + block[nc];
   for (std::size_t c = 0; c < nc; ++c)
     if (!reused[c]) t.nn_queries += ci.cluster_size(c);
 
-  t0 = std::chrono::steady_clock::now();
+  // Free form: NN(P + T) where no candidate's answers could be reused.
+  StageTimer free_form(t.free);
   parallel_for(n_slots, nt, 1024, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t slot = b; slot < e; ++slot) {
       const std::uint32_t c = plan.cluster_of[slot];
@@ -572,12 +576,11 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       if (se2) free_hint[slot] = a;
     }
   });
-  t.free += seconds_since(t0);
+  free_form.stop();
 
   if (se2) {
-    t0 = std::chrono::steady_clock::now();
+    const StageTimer timer(t.se2);
     fit_se2(Q, plan, rule, nt, ps, row_of, free_hint, rigid_key, rigid, free, s.se2, t);
-    t.se2 += seconds_since(t0);
   }
 }
 
