@@ -21,11 +21,14 @@ fi
 if [ "${1:-}" = "--sanitize" ]; then
   build="$root/build/asan"
   flags=(-DCMAKE_BUILD_TYPE=Debug -DRVLOSS_BUILD_BENCH=OFF
-         "-DCMAKE_CXX_FLAGS=-O1 -g -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer")
+         "-DCMAKE_CXX_FLAGS=-O1 -g1 -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer")
+  # The consumer builds (they compile without the sanitizers) ran in the plain pass.
+  ctest_args=(-E '^consumer_')
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1
 else
   build="$root/build/release"
   flags=(-DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_BENCH=ON)
+  ctest_args=()
 fi
 # RVLOSS_NANOFLANN=VERSION: against ../shared/third_party/nanoflann-VERSION instead of the
 # system's nanoflann (.ci/run runs the sanitizer pass against 1.12.1).
@@ -39,7 +42,8 @@ cmake -S "$root" -B "$build" -DRVLOSS_BUILD_TESTS=ON -DRVLOSS_BUILD_EXAMPLES=ON 
   -DRVLOSS_WERROR=ON -DPython3_EXECUTABLE="$vpy" -DRVLOSS_EVAL_PYTHON="$eval_py" "${flags[@]}" \
   >/dev/null
 cmake --build "$build" -j "$(nproc)"
-ctest --test-dir "$build" --output-on-failure -j "$(nproc)" 2>&1 | tee "$build/ctest.log"
+ctest --test-dir "$build" --output-on-failure -j "$(nproc)" ${ctest_args[@]+"${ctest_args[@]}"} 2>&1 |
+  tee "$build/ctest.log"
 if $ci && grep -q "(Skipped)" "$build/ctest.log"; then
   echo "test: CI=true and ctest skipped tests (a missing install step or data set):" >&2
   grep "(Skipped)" "$build/ctest.log" >&2
