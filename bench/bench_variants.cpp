@@ -32,7 +32,7 @@ const StageOneVotes& stage_one_votes() {
     const rvloss::VotePlan plan = rvloss::make_plan(p.P0, p.c0, {}, rvloss::DefaultPolicy{},
                                                     rvloss::detail::motion_bound(p.P0, p.P1));
     const rvloss::KdTree<double> tree(p.P1);
-    std::vector<std::uint32_t> nn;
+    std::vector<rvloss::TreePos> nn;
     std::vector<rvloss::Key> keys;
     rvloss::guided_motions(p.P0, tree, p.F0, plan, 1, plan.clusters.order, nn, keys);
     StageOneVotes out;

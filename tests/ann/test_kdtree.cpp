@@ -4,6 +4,7 @@
 #include <cmath>
 #include <rvloss/ann/kdtree.hpp>
 #include <rvloss/util/parallel.hpp>
+#include <type_traits>
 #include <vector>
 
 #include "scenes.hpp"
@@ -54,6 +55,28 @@ void check_against_brute(const Eigen::Matrix<S, Eigen::Dynamic, 3>& Q,
     REQUIRE(tree.nearest_position(q, at) == at);
   }
 }
+
+// Tree positions and point indices do not convert into each other: each accessor takes only its
+// own kind.
+template <class Arg, class = void>
+struct takes_position : std::false_type {};
+template <class Arg>
+struct takes_position<Arg, std::void_t<decltype(std::declval<const rvloss::KdTree<float>&>()
+                                                    .point_at(std::declval<Arg>()))>>
+    : std::true_type {};
+template <class Arg, class = void>
+struct takes_index : std::false_type {};
+template <class Arg>
+struct takes_index<Arg, std::void_t<decltype(std::declval<const rvloss::KdTree<float>&>().point(
+                            std::declval<Arg>()))>> : std::true_type {};
+static_assert(takes_position<rvloss::TreePos>::value && !takes_position<std::uint32_t>::value &&
+              !takes_position<int>::value);
+static_assert(takes_index<std::uint32_t>::value && !takes_index<rvloss::TreePos>::value);
+static_assert(!std::is_convertible_v<std::uint32_t, rvloss::TreePos> &&
+              !std::is_convertible_v<rvloss::TreePos, std::uint32_t>);
+static_assert(std::is_same_v<decltype(std::declval<const rvloss::KdTree<double>&>()
+                                          .nearest_position(std::declval<Eigen::Vector3d>())),
+                             rvloss::TreePos>);
 
 }  // namespace
 

@@ -36,6 +36,11 @@
 
 namespace rvloss {
 
+/// Position of a point in a KdTree's storage (its leaf order), as opposed to the point's index
+/// in the indexed cloud: the two convert only through the tree (KdTree::position_of,
+/// KdTree::index_at), so that one cannot be passed where the other is expected.
+enum class TreePos : std::uint32_t {};
+
 /// KD-tree over `#Q by 3` points of type `Scalar` (float or double).
 template <class Scalar>
 class KdTree {
@@ -115,41 +120,41 @@ class KdTree {
   }
 
   /// Squared distance from `q` to point `i`, in the arithmetic the search uses.
-  Scalar squared_distance(const Scalar* q, Index i) const {
-    return squared_distance_at(q, inv_[i]);
-  }
+  Scalar squared_distance(const Scalar* q, Index i) const { return distance_sq(q, inv_[i]); }
 
   /// Index of the nearest point to `q` (tree must not be empty).
-  Index nearest(const Vec3& q) const { return perm_[nearest_position(q)]; }
+  Index nearest(const Vec3& q) const { return perm_[raw(nearest_position(q))]; }
 
   /// Same answer as `nearest(q)`; the search starts at the leaf of point `hint` (any valid
   /// index, ideally close to the answer), with the hint as the best point so far.
-  Index nearest(const Vec3& q, Index hint) const { return perm_[nearest_position(q, inv_[hint])]; }
+  Index nearest(const Vec3& q, Index hint) const {
+    return perm_[raw(nearest_position(q, TreePos{inv_[hint]}))];
+  }
 
   /// Positions: the tree stores its points in leaf order, and hot loops that keep answers as
   /// positions avoid the index lookups, which jump around in memory for unordered clouds.
   /// Position of indexed point `i`.
-  Index position_of(Index i) const { return inv_[i]; }
+  TreePos position_of(Index i) const { return TreePos{inv_[i]}; }
   /// Index of the point at position `pos`.
-  Index index_at(Index pos) const { return perm_[pos]; }
+  Index index_at(TreePos pos) const { return perm_[raw(pos)]; }
   /// Coordinates of the point at position `pos`.
-  Vec3 point_at(Index pos) const {
-    return {xyz_[pos], xyz_[stride_ + pos], xyz_[2 * stride_ + pos]};
+  Vec3 point_at(TreePos pos) const {
+    const std::size_t p = raw(pos);
+    return {xyz_[p], xyz_[stride_ + p], xyz_[2 * stride_ + p]};
   }
   /// Squared distance from `q` to the point at position `pos`, as the search computes it.
-  Scalar squared_distance_at(const Scalar* q, Index pos) const {
-    const Scalar dx = q[0] - xyz_[pos], dy = q[1] - xyz_[stride_ + pos],
-                 dz = q[2] - xyz_[2 * stride_ + pos];
-    return dx * dx + dy * dy + dz * dz;
+  Scalar squared_distance_at(const Scalar* q, TreePos pos) const {
+    return distance_sq(q, raw(pos));
   }
   /// Position of the nearest point to `q`, i.e. `position_of(nearest(q))`.
-  Index nearest_position(const Vec3& q) const {
-    return search(q, 0, {std::numeric_limits<Scalar>::infinity(), 0}, true);
+  TreePos nearest_position(const Vec3& q) const {
+    return TreePos{search(q, 0, {std::numeric_limits<Scalar>::infinity(), 0}, true)};
   }
   /// Same answer; the search starts at the leaf of position `hint`, the hint being the best
   /// point so far.
-  Index nearest_position(const Vec3& q, Index hint) const {
-    return search(q, leaf_at_[hint], {squared_distance_at(q.data(), hint), hint}, false);
+  TreePos nearest_position(const Vec3& q, TreePos hint) const {
+    const std::uint32_t h = raw(hint);
+    return TreePos{search(q, leaf_at_[h], {distance_sq(q.data(), h), h}, false)};
   }
 
   /// Batched queries: `out[i] = nearest(query(i))` for i in [0, n), on `threads` threads, visiting
@@ -203,6 +208,13 @@ class KdTree {
   }
 
  private:
+  static std::uint32_t raw(TreePos pos) { return static_cast<std::uint32_t>(pos); }
+  Scalar distance_sq(const Scalar* q, std::size_t p) const {
+    const Scalar dx = q[0] - xyz_[p], dy = q[1] - xyz_[stride_ + p],
+                 dz = q[2] - xyz_[2 * stride_ + p];
+    return dx * dx + dy * dy + dz * dz;
+  }
+
   /// nanoflann's view of the points: point `i` (an original index) is at position `inv[i]` of
   /// the flat tree's coordinates.
   struct Adaptor {

@@ -134,9 +134,8 @@ VotePlan make_plan(const Cloud& P, const Eigen::Ref<const Eigen::VectorXi>& labe
 /// The answers depend on neither.
 template <class Scalar, class CloudP, class CloudG>
 void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
-                    int threads, const std::vector<std::uint32_t>& rows,
-                    std::vector<std::uint32_t>& nn, std::vector<Key>& keys,
-                    const std::uint32_t* hints = nullptr) {
+                    int threads, const std::vector<std::uint32_t>& rows, std::vector<TreePos>& nn,
+                    std::vector<Key>& keys, const std::uint32_t* hints = nullptr) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
   nn.resize(rows.size());
   keys.resize(rows.size());
@@ -145,14 +144,14 @@ void guided_motions(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, c
       const std::uint32_t row = rows[slot];
       const Vec3 p = traits::point(P, static_cast<Eigen::Index>(row));
       const Vec3 q = p + traits::point(G, static_cast<Eigen::Index>(row));
-      std::uint32_t hint = slot == b ? kNoHint : nn[slot - 1];
+      bool seeded = slot > b;
+      TreePos hint = seeded ? nn[slot - 1] : TreePos{};
       if (hints && hints[row] != kNoHint) {
-        const std::uint32_t h = Q.position_of(hints[row]);
-        if (hint == kNoHint ||
-            Q.squared_distance_at(q.data(), h) < Q.squared_distance_at(q.data(), hint))
-          hint = h;
+        const TreePos h = Q.position_of(hints[row]);
+        if (!seeded || Q.squared_distance_at(q.data(), h) < Q.squared_distance_at(q.data(), hint))
+          hint = h, seeded = true;
       }
-      nn[slot] = hint == kNoHint ? Q.nearest_position(q) : Q.nearest_position(q, hint);
+      nn[slot] = seeded ? Q.nearest_position(q, hint) : Q.nearest_position(q);
       keys[slot] =
           detail::motion_key(Q.point_at(nn[slot]), p, plan.params[plan.cluster_of[slot]].step);
     }
@@ -229,7 +228,7 @@ std::pair<VotePlan, Candidates> grf(const CloudP& P, const CloudQ& Q, const Clou
                   " entries but P has ", traits::size(P), " rows");
   VotePlan plan = make_plan(P, labels, opt, policy, detail::motion_bound(P, Q), std::max(p, q) + g);
   const KdTree<Scalar> tree(Q);
-  std::vector<std::uint32_t> nn;
+  std::vector<TreePos> nn;
   std::vector<Key> keys;
   guided_motions(P, tree, G, plan, opt.num_threads, plan.clusters.order, nn, keys);
   Candidates cand = select_candidates(plan, keys, policy, opt.num_threads);

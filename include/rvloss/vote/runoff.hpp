@@ -224,7 +224,7 @@ struct Se2Storage {
 template <class Scalar>
 void fit_se2(const KdTree<Scalar>& Q, const VotePlan& plan, const Options& opt, int nt,
              const std::vector<Eigen::Matrix<Scalar, 3, 1>>& ps,
-             const std::vector<std::uint32_t>& row_of, std::vector<std::uint32_t>& corr,
+             const std::vector<std::uint32_t>& row_of, std::vector<TreePos>& corr,
              const std::vector<Key>& rigid_key, Points<Scalar>& rigid, Points<Scalar>& free,
              Se2Storage& s, Timings& t) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
@@ -374,71 +374,55 @@ void fit_se2(const KdTree<Scalar>& Q, const VotePlan& plan, const Options& opt, 
 /// Storage of a runoff vote, reusable by the next one (Workspace keeps one across calls).
 template <class Scalar>
 struct RunoffStorage {
-  std::vector<std::uint32_t> row_of, pos_of, cursor, nn1, cand_order, free_hint;
+  std::vector<std::uint32_t> row_of, pos_of, cursor, cand_order;
+  std::vector<TreePos> nn1, free_hint;
   std::vector<Key> keys1, rigid_key;
   std::vector<Eigen::Matrix<Scalar, 3, 1>> ps;
   std::vector<std::size_t> block;
   std::vector<std::uint8_t> reused;
   Scratch<Key> keys2;
-  Scratch<std::uint32_t> answers;
+  Scratch<TreePos> answers;
   AnySlot votes;  ///< std::vector<Policy::votes_type>, one per thread
   std::vector<std::vector<std::uint32_t>> scores;  ///< Selection::consistency, one per thread
   Se2Storage se2;
 };
 
-/// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
-/// `plan`. Writes rows of `rigid` and `free` (#P by 3) and adds stage times to `t`. Points are
-/// visited cluster by cluster in the order of `spatial` (see visit_order()); `hints` (per row of
-/// P, indices into Q near P_i + G_i, kNoHint = none; empty = none) seed stage 1, and `s` holds
-/// the buffers (reused from earlier calls). The results depend on none of them.
-///
-/// Every per-point array is kept in visiting order ("slots": cluster c owns the slots
-/// [offsets[c], offsets[c + 1])), the points are copied into that order once, and answers are
-/// tree positions, so the passes read memory in order. Each NN query is seeded with a nearby
-/// answer: the previous point's in stage 1 (or the hint, if closer), the closest of the point's
-/// previous candidate's, its stage-1 answer and the previous point's answer for the same
-/// candidate in stage 2, the closest stage-2 answer for the free form. `rule` gives the
-/// selection and the rigid model (Options::selection, rigid_model and the se2 settings; the
-/// defaults are the paper's).
-template <class Scalar, class CloudP, class CloudG, class Policy>
-void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
-            const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
-            Timings& t, const std::vector<std::uint32_t>& spatial,
-            const std::vector<std::uint32_t>& hints, RunoffStorage<Scalar>& s,
-            const Options& rule = Options{}) {
+/// The stage-2 votes of all clusters: cluster c owns votes [block[c], block[c + 1]) of
+/// `s.block`, and vote idx * k_c + j of its block is its slot idx shifted by candidate j, with
+/// `answers` the tree position of NN(P_i + t_j, Q) and `keys` its quantized motion.
+struct CandidateVotes {
+  const Key* keys;
+  const TreePos* answers;
+};
+
+/// Stage 1 (Algorithm 1, guided vote): the slots (`s.row_of`, the rows of P in visiting order,
+/// see visit_order()), the points copied into that order (`s.ps`), and per slot the guided NN
+/// `s.nn1` with its quantized motion `s.keys1`.
+template <class Scalar, class CloudP, class CloudG>
+void guided_stage(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
+                  int nt, const std::vector<std::uint32_t>& spatial,
+                  const std::vector<std::uint32_t>& hints, RunoffStorage<Scalar>& s) {
+  const ClusterIndex& ci = plan.clusters;
+  visit_order(plan, spatial, s.row_of, s.pos_of, s.cursor);
+  for (std::uint32_t& r : s.row_of) r = ci.order[r];
+  guided_motions(P, Q, G, plan, nt, s.row_of, s.nn1, s.keys1,
+                 hints.empty() ? nullptr : hints.data());
+  s.ps.resize(s.row_of.size());
+  for (std::size_t slot = 0; slot < s.ps.size(); ++slot)
+    s.ps[slot] = traits::point(P, static_cast<Eigen::Index>(s.row_of[slot]));
+}
+
+/// Stage 2 queries: NN(P_i + t, Q) for every point and every stage-1 candidate t of its cluster,
+/// point by point over all clusters (chunks of about 2048 queries, so that large clusters spread
+/// over threads). Each point visits its candidates in key order, so consecutive shifts are close;
+/// each query is seeded with the closest of the point's previous candidate's answer (or its
+/// stage-1 answer), its stage-1 answer and the previous point's answer for the same candidate.
+template <class Scalar>
+CandidateVotes candidate_queries(const KdTree<Scalar>& Q, const VotePlan& plan,
+                                 const Candidates& cand, int nt, RunoffStorage<Scalar>& s) {
   using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
-  using Votes = typename Policy::votes_type;
   const ClusterIndex& ci = plan.clusters;
   const std::size_t nc = ci.size(), n_slots = ci.order.size();
-  const int nt = resolve_threads(threads);
-  require(hints.empty() || hints.size() == n_slots, "hints", "has ", hints.size(),
-          " entries for a cloud of ", n_slots, " points");
-
-  // Stage 1: guided queries in slot order; the points are copied into that order once.
-  std::vector<std::uint32_t>& row_of = s.row_of;  // slot -> row of P
-  std::vector<std::uint32_t>& nn1 = s.nn1;
-  std::vector<Vec3>& ps = s.ps;
-  {
-    const StageTimer timer(t.stage1);
-    visit_order(plan, spatial, row_of, s.pos_of, s.cursor);
-    for (std::uint32_t& r : row_of) r = ci.order[r];
-    guided_motions(P, Q, G, plan, nt, row_of, nn1, s.keys1, hints.empty() ? nullptr : hints.data());
-    ps.resize(n_slots);
-    for (std::size_t slot = 0; slot < n_slots; ++slot)
-      ps[slot] = traits::point(P, static_cast<Eigen::Index>(row_of[slot]));
-  }
-
-  // Stage-1 vote: histograms, NMS and top-k. Slots hold the same clusters as positions, so the
-  // histograms see the same votes.
-  const Candidates cand = [&] {
-    const StageTimer timer(t.vote1);
-    return select_candidates(plan, s.keys1, policy, nt);
-  }();
-
-  // Stage 2 queries, point by point over all clusters (chunks of about 2048 queries), so that
-  // large clusters spread over threads. Cluster c owns votes [block[c], block[c + 1]); vote idx *
-  // k_c + j of its block is its slot idx shifted by candidate j.
-  StageTimer stage2(t.stage2);
   std::vector<std::size_t>& block = s.block;
   block.assign(nc + 1, 0);
   for (std::size_t c = 0; c < nc; ++c)
@@ -448,10 +432,8 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
           " votes (cluster sizes times their candidates), more than max_votes = ", plan.max_votes,
           " (about 12 bytes and one NN search each); lower k or raise Options::max_votes");
   // Every entry is written below, so the buffers are left uninitialised.
-  Key* const keys2 = s.keys2.get(block[nc]);
-  std::uint32_t* const answers = s.answers.get(block[nc]);
-  // Each point visits its cluster's candidates in key order, so consecutive shifts are close
-  // and each answer is a good seed for the next query.
+  Key* const keys = s.keys2.get(block[nc]);
+  TreePos* const answers = s.answers.get(block[nc]);
   std::vector<std::uint32_t>& visit = s.cand_order;
   visit.resize(cand.bins.size());
   for (std::size_t c = 0; c < nc; ++c) {
@@ -469,18 +451,16 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
       const std::uint32_t o = cand.offsets[c], kc = cand.offsets[c + 1] - o;
       const std::size_t row = block[c] + (slot - ci.offsets[c]) * kc;
       const bool prev_same = slot > b && plan.cluster_of[slot - 1] == c;
-      const Vec3 p = ps[slot];
-      const std::uint32_t guided = nn1[slot];
+      const Vec3 p = s.ps[slot];
+      const TreePos guided = s.nn1[slot];
       const double bin = plan.params[c].step;
-      std::uint32_t previous = guided;
+      TreePos previous = guided;
       for (std::uint32_t step = 0; step < kc; ++step) {
         const std::uint32_t j = visit[o + step];
         const Vec3 q = p + cand.flow(plan, c, j).template cast<Scalar>();
-        // Seeds: this point's previous candidate's answer (or its stage-1 answer), its stage-1
-        // answer and the previous point's answer for this candidate, whichever is closest.
-        std::uint32_t hint = previous;
+        TreePos hint = previous;
         Scalar hint_d = Q.squared_distance_at(q.data(), hint);
-        const auto consider = [&](std::uint32_t other) {
+        const auto consider = [&](TreePos other) {
           const Scalar d = Q.squared_distance_at(q.data(), other);
           if (d < hint_d) hint = other, hint_d = d;
         };
@@ -488,99 +468,160 @@ void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const Vot
         if (prev_same) consider(answers[row - kc + j]);
         previous = Q.nearest_position(q, hint);
         answers[row + j] = previous;
-        keys2[row + j] = motion_key(Q.point_at(previous), p, bin);
+        keys[row + j] = motion_key(Q.point_at(previous), p, bin);
       }
     }
   });
+  return {keys, answers};
+}
 
-  // Stage 2 votes: the rigid flow T of a cluster is its top bin (Selection::votes) or its most
-  // consistent candidate. When T is one of the candidates, that candidate's answers are the
-  // free-form NNs; otherwise the closest answer seeds the free-form query. For the se2 fit,
-  // free_hint then holds every point's NN(P_i + T).
-  const bool consistency = rule.selection == Selection::consistency;
-  const bool se2 = rule.rigid_model == RigidModel::se2;
-  if (consistency && s.scores.size() < static_cast<std::size_t>(nt))
-    s.scores.resize(static_cast<std::size_t>(nt));
-  std::vector<Key>& rigid_key = s.rigid_key;
-  rigid_key.resize(nc);
-  std::vector<std::uint32_t>& free_hint = s.free_hint;
-  free_hint.resize(n_slots);
-  std::vector<std::uint8_t>& reused = s.reused;
-  reused.resize(nc);
+/// Stage 2 vote: the rigid flow T of each cluster (`s.rigid_key`), its top bin of the stage-2
+/// votes (Selection::votes) or its most consistent candidate (Selection::consistency). When T is
+/// one of the candidates (`s.reused`), that candidate's answers are the free-form NNs and the
+/// cluster's rows of `rigid` and `free` are written here; otherwise the closest answer to
+/// P_i + T is kept in `s.free_hint` to seed the free-form query. With `keep_nn` (the se2 fit
+/// needs it), `s.free_hint` holds NN(P_i + T) for reused clusters too.
+template <class Scalar, class Policy>
+void rigid_vote(const KdTree<Scalar>& Q, const VotePlan& plan, const Candidates& cand,
+                const CandidateVotes& votes2, const Policy&, bool consistency, bool keep_nn, int nt,
+                Points<Scalar>& rigid, Points<Scalar>& free, RunoffStorage<Scalar>& s) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Votes = typename Policy::votes_type;
+  const ClusterIndex& ci = plan.clusters;
+  const std::size_t nc = ci.size(), n_slots = ci.order.size();
+  const auto threads = static_cast<std::size_t>(nt);
+  if (consistency && s.scores.size() < threads) s.scores.resize(threads);
+  std::vector<Votes>& votes = s.votes.template get<std::vector<Votes>>();
+  if (votes.size() < threads) votes.resize(threads);
+  s.rigid_key.resize(nc);
+  s.free_hint.resize(n_slots);
+  s.reused.resize(nc);
   rigid.resize(static_cast<Eigen::Index>(n_slots), 3);
   free.resize(static_cast<Eigen::Index>(n_slots), 3);
-  std::vector<Votes>& votes = s.votes.template get<std::vector<Votes>>();
-  if (votes.size() < static_cast<std::size_t>(nt)) votes.resize(static_cast<std::size_t>(nt));
   parallel_for(nc, nt, 16, [&](std::size_t b, std::size_t e, int tid) {
     Votes& v = votes[static_cast<std::size_t>(tid)];
     for (std::size_t c = b; c < e; ++c) {
       const std::size_t n = ci.cluster_size(c), kc = cand.offsets[c + 1] - cand.offsets[c];
+      const Key* const keys = votes2.keys + s.block[c];
+      const TreePos* const answers = votes2.answers + s.block[c];
       std::size_t same = kc;
       Key key;
       if (consistency) {
-        same = most_consistent(keys2 + block[c], n, cand.bins.data() + cand.offsets[c], kc,
+        same = most_consistent(keys, n, cand.bins.data() + cand.offsets[c], kc,
                                s.scores[static_cast<std::size_t>(tid)]);
         key = cand.bins[cand.offsets[c] + same].key;
       } else {
         v.clear();
-        for (std::size_t f = block[c]; f < block[c + 1]; ++f) v.add(keys2[f]);
+        for (std::size_t f = 0; f < n * kc; ++f) v.add(keys[f]);
         v.finalize();
         key = top_bin(v).key;
         for (std::size_t j = 0; j < kc; ++j)
           if (cand.bins[cand.offsets[c] + j].key == key) same = j;
       }
-      rigid_key[c] = key;
+      s.rigid_key[c] = key;
       const double step = plan.params[c].step;
       const Vec3 T(Scalar(key_x(key) * step), Scalar(key_y(key) * step), Scalar(0));
-      reused[c] = same < kc;
+      s.reused[c] = same < kc;
       for (std::size_t idx = 0; idx < n; ++idx) {
-        const std::size_t slot = ci.offsets[c] + idx, row = block[c] + idx * kc;
-        const Vec3& p = ps[slot];
-        if (reused[c]) {
-          const auto i = static_cast<Eigen::Index>(row_of[slot]);
+        const std::size_t slot = ci.offsets[c] + idx;
+        const TreePos* const row = answers + idx * kc;
+        const Vec3& p = s.ps[slot];
+        if (s.reused[c]) {
+          const auto i = static_cast<Eigen::Index>(s.row_of[slot]);
           rigid.row(i) = T.transpose();
-          free.row(i) = (Q.point_at(answers[row + same]) - p).transpose();
-          if (se2) free_hint[slot] = answers[row + same];
+          free.row(i) = (Q.point_at(row[same]) - p).transpose();
+          if (keep_nn) s.free_hint[slot] = row[same];
           continue;
         }
         const Vec3 q = p + T;
-        std::uint32_t best = nn1[slot];
+        TreePos best = s.nn1[slot];
         Scalar best_d = Q.squared_distance_at(q.data(), best);
         for (std::size_t j = 0; j < kc; ++j) {
-          const Scalar d = Q.squared_distance_at(q.data(), answers[row + j]);
-          if (d < best_d) best_d = d, best = answers[row + j];
+          const Scalar d = Q.squared_distance_at(q.data(), row[j]);
+          if (d < best_d) best_d = d, best = row[j];
         }
-        free_hint[slot] = best;
+        s.free_hint[slot] = best;
       }
     }
   });
-  stage2.stop();
-  t.nn_queries += n_slots + block[nc];
-  for (std::size_t c = 0; c < nc; ++c)
-    if (!reused[c]) t.nn_queries += ci.cluster_size(c);
+}
 
-  // Free form: NN(P + T) where no candidate's answers could be reused.
-  StageTimer free_form(t.free);
-  parallel_for(n_slots, nt, 1024, [&](std::size_t b, std::size_t e, int) {
+/// Free-form flow FF_i = NN(P_i + T, Q) - P_i of the clusters whose T is not a candidate (the
+/// others were written by rigid_vote()), seeded by `s.free_hint`; with `keep_nn` the answers
+/// replace the hints. Returns the number of queries.
+template <class Scalar>
+std::size_t free_form(const KdTree<Scalar>& Q, const VotePlan& plan, bool keep_nn, int nt,
+                      Points<Scalar>& rigid, Points<Scalar>& free, RunoffStorage<Scalar>& s) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  parallel_for(s.ps.size(), nt, 1024, [&](std::size_t b, std::size_t e, int) {
     for (std::size_t slot = b; slot < e; ++slot) {
       const std::uint32_t c = plan.cluster_of[slot];
-      if (reused[c]) continue;
+      if (s.reused[c]) continue;
       const double step = plan.params[c].step;
-      const Vec3 T(Scalar(key_x(rigid_key[c]) * step), Scalar(key_y(rigid_key[c]) * step),
+      const Vec3 T(Scalar(key_x(s.rigid_key[c]) * step), Scalar(key_y(s.rigid_key[c]) * step),
                    Scalar(0));
-      const Vec3& p = ps[slot];
-      const std::uint32_t a = Q.nearest_position(Vec3(p + T), free_hint[slot]);
-      const auto i = static_cast<Eigen::Index>(row_of[slot]);
+      const Vec3& p = s.ps[slot];
+      const TreePos a = Q.nearest_position(Vec3(p + T), s.free_hint[slot]);
+      const auto i = static_cast<Eigen::Index>(s.row_of[slot]);
       rigid.row(i) = T.transpose();
       free.row(i) = (Q.point_at(a) - p).transpose();
-      if (se2) free_hint[slot] = a;
+      if (keep_nn) s.free_hint[slot] = a;
     }
   });
-  free_form.stop();
+  std::size_t queries = 0;
+  for (std::size_t c = 0; c < plan.clusters.size(); ++c)
+    if (!s.reused[c]) queries += plan.clusters.cluster_size(c);
+  return queries;
+}
 
+/// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
+/// `plan` (the paper's Fig. 2, one direction): guided stage-1 vote, candidates by NMS and
+/// top-k, stage-2 vote of every point under every candidate, the rigid flow T per cluster, the
+/// free-form flow NN(P + T) - P, and with RigidModel::se2 the yaw fit. Writes rows of `rigid`
+/// and `free` (#P by 3) and adds stage times to `t`. Points are visited cluster by cluster in the
+/// order of `spatial` (see visit_order()); `hints` (per row of P, indices into Q near P_i + G_i,
+/// kNoHint = none; empty = none) seed stage 1, and `s` holds the buffers (reused from earlier
+/// calls). The results depend on none of them.
+///
+/// Every per-point array is kept in visiting order ("slots": cluster c owns the slots
+/// [offsets[c], offsets[c + 1])), the points are copied into that order once, and answers are
+/// tree positions, so the passes read memory in order; every NN query is seeded with a nearby
+/// earlier answer. `rule` gives the selection and the rigid model (Options::selection,
+/// rigid_model and the se2 settings; the defaults are the paper's).
+template <class Scalar, class CloudP, class CloudG, class Policy>
+void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
+            const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
+            Timings& t, const std::vector<std::uint32_t>& spatial,
+            const std::vector<std::uint32_t>& hints, RunoffStorage<Scalar>& s,
+            const Options& rule = Options{}) {
+  const std::size_t n_slots = plan.clusters.order.size();
+  const int nt = resolve_threads(threads);
+  require(hints.empty() || hints.size() == n_slots, "hints", "has ", hints.size(),
+          " entries for a cloud of ", n_slots, " points");
+  const bool consistency = rule.selection == Selection::consistency;
+  const bool se2 = rule.rigid_model == RigidModel::se2;
+
+  {
+    const StageTimer timer(t.stage1);
+    guided_stage(P, Q, G, plan, nt, spatial, hints, s);
+  }
+  const Candidates cand = [&] {
+    const StageTimer timer(t.vote1);
+    return select_candidates(plan, s.keys1, policy, nt);
+  }();
+  {
+    const StageTimer timer(t.stage2);
+    const CandidateVotes votes2 = candidate_queries(Q, plan, cand, nt, s);
+    rigid_vote(Q, plan, cand, votes2, policy, consistency, se2, nt, rigid, free, s);
+  }
+  t.nn_queries += n_slots + s.block.back();
+  {
+    const StageTimer timer(t.free);
+    t.nn_queries += free_form(Q, plan, se2, nt, rigid, free, s);
+  }
   if (se2) {
     const StageTimer timer(t.se2);
-    fit_se2(Q, plan, rule, nt, ps, row_of, free_hint, rigid_key, rigid, free, s.se2, t);
+    fit_se2(Q, plan, rule, nt, s.ps, s.row_of, s.free_hint, s.rigid_key, rigid, free, s.se2, t);
   }
 }
 
