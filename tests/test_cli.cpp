@@ -244,7 +244,7 @@ TEST_CASE("rvloss-refine: usage text and options") {
   CHECK(a.opt.k == 7);
   CHECK(a.opt.selection == rvloss::Selection::consistency);
   CHECK(a.opt.rigid_model == rvloss::RigidModel::se2);
-  CHECK(a.eps == 0.25);
+  CHECK(a.clustering.eps == 0.25);
   CHECK(a.opt.num_threads == 2);
   CHECK(refine_cli::parse({"-h", "--bogus"}).help);
   CHECK_THROWS_AS(refine_cli::parse({"--bogus", "-h"}), cli::usage_error);

@@ -342,6 +342,24 @@ class Parser {
   std::vector<Option> options_;
 };
 
+/// `Args` set from `argv` by the options that `declare(Args&)` returns as a Parser; after
+/// --help or -h, default `Args` with `help` set. Throws usage_error.
+template <class Args, class Declare>
+Args parse_args(const std::vector<std::string>& argv, Declare&& declare) {
+  Args a;
+  if (declare(a).parse(argv)) return a;
+  Args defaults;
+  defaults.help = true;
+  return defaults;
+}
+
+/// The usage text of the options that `declare(Args&)` declares, with the defaults of `Args`.
+template <class Args, class Declare>
+std::string usage_of(Declare&& declare) {
+  Args defaults;
+  return declare(defaults).help();
+}
+
 /// The arguments after the program name.
 inline std::vector<std::string> arguments(int argc, char** argv) {
   return argc > 1 ? std::vector<std::string>(argv + 1, argv + argc) : std::vector<std::string>();

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "../common/cli.hpp"
+#include "../common/clustering.hpp"
 
 namespace {
 
@@ -38,9 +39,7 @@ struct Pair {
 struct Args {
   std::string data;
   rvloss::Options opt;
-  std::string cluster = "hdbscan";
-  double eps = 0.5;
-  int min_points = 5;
+  examples::Clustering clustering;
   std::uint64_t seed = 1;
   std::string png;
   rvloss::bev::Options bev;
@@ -56,13 +55,8 @@ cli::Parser parser(Args& a) {
          "real pair laid out like ../shared/data/av2-demo (pc0 pc1 ground0 ground1 flow0 "
          "estimate0 .npy)")
       .default_text("none: a synthetic scene made in code, seed --seed");
-  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
-           "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
-  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
-  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
-  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
-  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
-  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  a.clustering.declare(p, "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
+  examples::declare_vote_options(p, a.opt);
   p.integer("--seed", "N", a.seed, "seed of the synthetic scene");
   p.flag("--forward-only", "the forward term only", [&a] {
      a.opt.bidirectional = false;
@@ -74,28 +68,7 @@ cli::Parser parser(Args& a) {
   return p;
 }
 
-/// Parses the arguments after the program name; throws cli::usage_error.
-Args parse(const std::vector<std::string>& argv) {
-  Args a;
-  if (!parser(a).parse(argv)) {
-    a = Args();
-    a.help = true;
-  }
-  return a;
-}
-
-std::string usage_text() {
-  Args defaults;
-  return parser(defaults).help();
-}
-
-/// Rows of `m` where `keep` is non-zero.
-Cloud select(const Cloud& m, const Eigen::VectorXi& keep) {
-  Cloud out(keep.sum(), 3);
-  for (Eigen::Index i = 0, r = 0; i < m.rows(); ++i)
-    if (keep[i]) out.row(r++) = m.row(i);
-  return out;
-}
+using examples::select_rows;
 
 Pair synthetic(std::uint64_t seed) {
   rvloss::SceneParams params;
@@ -120,10 +93,10 @@ Pair real(const std::string& dir) {
   const Eigen::VectorXi keep0 = 1 - npy::load_labels(dir + "/ground0.npy").array();
   const Eigen::VectorXi keep1 = 1 - npy::load_labels(dir + "/ground1.npy").array();
   Pair p;
-  p.P0 = select(npy::load_matrix<float>(dir + "/pc0.npy", 3), keep0);
-  p.P1 = select(npy::load_matrix<float>(dir + "/pc1.npy", 3), keep1);
-  p.F0 = select(npy::load_matrix<float>(dir + "/estimate0.npy", 3), keep0);
-  p.gt0 = select(npy::load_matrix<float>(dir + "/flow0.npy", 3), keep0);
+  p.P0 = select_rows(npy::load_matrix<float>(dir + "/pc0.npy", 3), keep0);
+  p.P1 = select_rows(npy::load_matrix<float>(dir + "/pc1.npy", 3), keep1);
+  p.F0 = select_rows(npy::load_matrix<float>(dir + "/estimate0.npy", 3), keep0);
+  p.gt0 = select_rows(npy::load_matrix<float>(dir + "/flow0.npy", 3), keep0);
   p.name = dir + " (ground removed, estimate0 as guidance)";
   p.guidance =
       "estimate0.npy of the pair (on av2-demo the flow that ICP-Flow predicted,\n"
@@ -147,23 +120,6 @@ std::array<double, 2> epe(const Cloud& flow, const Cloud& gt) {
   return {mean(1), mean(0)};
 }
 
-/// Cluster labels of `P` (-1 = unclustered) with the method chosen on the command line.
-Eigen::VectorXi cluster(const Cloud& P, const Args& a) {
-  if (a.cluster == "dbscan") return rvloss::dbscan(P, a.eps, a.min_points, a.opt.num_threads);
-  rvloss::HdbscanParams h = rvloss::HdbscanParams::opensceneflow();
-  h.num_threads = a.opt.num_threads;
-  return rvloss::hdbscan(P, h);
-}
-
-std::string cluster_name(const Args& a) {
-  char buf[96];
-  if (a.cluster == "dbscan")
-    std::snprintf(buf, sizeof buf, "DBSCAN (eps %.2f m, %d points)", a.eps, a.min_points);
-  else
-    std::snprintf(buf, sizeof buf, "HDBSCAN (min_cluster_size 20, epsilon 0.7 m)");
-  return buf;
-}
-
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -173,9 +129,9 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 int main(int argc, char** argv) {
   constexpr const char* tool = "rvloss_demo";
   try {
-    const Args args = parse(cli::arguments(argc, argv));
+    const Args args = cli::parse_args<Args>(cli::arguments(argc, argv), parser);
     if (args.help) {
-      std::fputs(usage_text().c_str(), stdout);
+      std::fputs(cli::usage_of<Args>(parser).c_str(), stdout);
       return 0;
     }
     auto t0 = std::chrono::steady_clock::now();
@@ -185,9 +141,10 @@ int main(int argc, char** argv) {
                 ms_since(t0));
 
     t0 = std::chrono::steady_clock::now();
-    const Eigen::VectorXi c0 = cluster(p.P0, args), c1 = cluster(p.P1, args);
+    const Eigen::VectorXi c0 = examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
+                          c1 = examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
     std::printf("[2/3] %s: %d + %d clusters, %td + %td unclustered points in %.1f ms\n",
-                cluster_name(args).c_str(), c0.maxCoeff() + 1, c1.maxCoeff() + 1,
+                args.clustering.name().c_str(), c0.maxCoeff() + 1, c1.maxCoeff() + 1,
                 (c0.array() < 0).count(), (c1.array() < 0).count(), ms_since(t0));
 
     const auto r = rvloss::compute(p.P0, p.P1, p.F0, c0, c1, args.opt);

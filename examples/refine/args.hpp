@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "../common/cli.hpp"
+#include "../common/options.hpp"
 
 namespace refine_cli {
 
@@ -29,10 +30,11 @@ struct Args {
   std::vector<std::string> dirs;   ///< --dir, in order
   std::string list;                ///< --list FILE
   std::vector<FramePaths> frames;  ///< filled by resolve_frames()
-  std::string out, json, png, cluster = "hdbscan", metrics_preset = "official";
+  std::string out, json, png, metrics_preset = "official";
   std::string flow_name = "estimate0";
-  double eps = 0.5, png_resolution = 0.1;
-  int min_points = 5, png_radius = 0;
+  examples::Clustering clustering;  ///< when no --labels are given
+  double png_resolution = 0.1;
+  int png_radius = 0;
   bool single_stage = false, keep_ground = false, quiet = false, help = false;
   rvloss::Options opt;
 };
@@ -69,13 +71,9 @@ inline cli::Parser parser(Args& a) {
   p.text("--list", "FILE", a.list, "a file naming one frame folder per line (# comments)");
   p.text("--flow-name", "NAME", a.flow_name, "the predicted flow of a --dir or --list frame");
   p.text("--out", "DIR", a.out, "output folder (required)").default_text("");
-  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
-           "clusters when no labels are given: HDBSCAN with OpenSceneFlow's settings, or DBSCAN");
-  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
-  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
-  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
-  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
-  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  a.clustering.declare(
+      p, "clusters when no labels are given: HDBSCAN with OpenSceneFlow's settings, or DBSCAN");
+  examples::declare_vote_options(p, a.opt);
   p.choice("--selection", a.opt.selection,
            {{"votes", rvloss::Selection::votes}, {"consistency", rvloss::Selection::consistency}},
            "how each cluster's rigid flow is chosen (docs/semantics.md, \"Beyond the paper\")");
@@ -99,18 +97,13 @@ inline cli::Parser parser(Args& a) {
 
 /// The usage text: every option with its default.
 inline std::string usage_text() {
-  Args defaults;
-  return parser(defaults).help();
+  return cli::usage_of<Args>(parser);
 }
 
 /// Parses the arguments after the program name; throws usage_error. Touches no file.
 inline Args parse(const std::vector<std::string>& argv) {
-  Args a;
-  if (!parser(a).parse(argv)) {
-    a = Args();
-    a.help = true;
-    return a;
-  }
+  Args a = cli::parse_args<Args>(argv, parser);
+  if (a.help) return a;
   const FramePaths& single = a.single;
   if (a.out.empty()) usage("--out DIR is required");
   if (a.single_stage && (a.opt.selection != rvloss::Selection::votes ||

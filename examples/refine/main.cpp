@@ -40,6 +40,7 @@
 #include <utility>
 #include <vector>
 
+#include "../common/clustering.hpp"
 #include "args.hpp"
 
 namespace {
@@ -102,19 +103,7 @@ void require_rows(Eigen::Index got, Eigen::Index want, const std::string& path, 
   }
 }
 
-Cloud select(const Cloud& m, const Eigen::VectorXi& keep) {
-  Cloud out((keep.array() != 0).count(), 3);
-  for (Eigen::Index i = 0, r = 0; i < m.rows(); ++i)
-    if (keep[i]) out.row(r++) = m.row(i);
-  return out;
-}
-
-Eigen::VectorXi select(const Eigen::VectorXi& v, const Eigen::VectorXi& keep) {
-  Eigen::VectorXi out((keep.array() != 0).count());
-  for (Eigen::Index i = 0, r = 0; i < v.size(); ++i)
-    if (keep[i]) out[r++] = v[i];
-  return out;
-}
+using examples::select_rows;
 
 Cloud scatter(const Cloud& m, const Eigen::VectorXi& keep) {
   Cloud out = Cloud::Zero(keep.size(), 3);
@@ -319,17 +308,14 @@ int main(int argc, char** argv) {
           throw std::runtime_error(fp.source + ": ground truth given for some frames only");
         st.load = seconds_since(t0);
 
-        const Cloud Q0 = select(P0, keep0), Q1 = select(P1, keep1), G0 = select(F0, keep0);
+        const Cloud Q0 = select_rows(P0, keep0), Q1 = select_rows(P1, keep1),
+                    G0 = select_rows(F0, keep0);
         t0 = std::chrono::steady_clock::now();
         Eigen::VectorXi c0;
         if (labels.size() > 0) {
-          c0 = select(labels, keep0);
-        } else if (args.cluster == "dbscan") {
-          c0 = rvloss::dbscan(Q0, args.eps, args.min_points, args.opt.num_threads);
+          c0 = select_rows(labels, keep0);
         } else {
-          rvloss::HdbscanParams h = rvloss::HdbscanParams::opensceneflow();
-          h.num_threads = args.opt.num_threads;
-          c0 = rvloss::hdbscan(Q0, h);
+          c0 = examples::cluster_labels(Q0, args.clustering, args.opt.num_threads);
         }
         st.cluster = seconds_since(t0);
 
@@ -371,7 +357,7 @@ int main(int argc, char** argv) {
               "predicted", args.single_stage ? "rigid (1 stage)" : "refined rigid",
               "refined free-form"};
           if (gt.rows() > 0) {
-            flows.push_back(select(gt, keep0));
+            flows.push_back(select_rows(gt, keep0));
             titles.emplace_back("ground truth");
           }
           rvloss::bev::Options bo;

@@ -24,18 +24,18 @@
 #include <vector>
 
 #include "../common/cli.hpp"
+#include "../common/clustering.hpp"
 
 namespace {
 
 using Cloud = Eigen::Matrix<float, Eigen::Dynamic, 3>;
 
 struct Args {
-  std::string data, png, model = "cluster", cluster = "hdbscan";
+  std::string data, png, model = "cluster";
   rvloss::Options opt;
+  examples::Clustering clustering;
   int iterations = 40;
   double lr = 0.05;
-  double eps = 0.5;
-  int min_points = 5;
   std::uint64_t seed = 1;
   int azimuth_steps = 1800;
   double check_decrease = -1;  ///< off when < 0
@@ -53,15 +53,10 @@ cli::Parser parser(Args& a) {
       .default_text("none: a synthetic scene made in code");
   p.choice("--model", a.model, {"cluster", "point"},
            "one translation per cluster, or a free flow vector per point");
-  p.choice("--cluster", a.cluster, {"hdbscan", "dbscan"},
-           "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
-  p.number("--eps", "E", a.eps, "DBSCAN radius in metres");
-  p.integer("--min-points", "M", a.min_points, "DBSCAN core points");
+  a.clustering.declare(p, "HDBSCAN (OpenSceneFlow preset) or DBSCAN");
   p.integer("--iterations", "N", a.iterations, "Adam steps", 1);
   p.number("--lr", "LR", a.lr, "Adam step in metres, > 0");
-  p.integer("--k", "K", a.opt.k, "stage-1 candidates per cluster");
-  p.number("--step", "S", a.opt.voting_step, "voting step in metres");
-  p.integer("--threads", "T", a.opt.num_threads, "worker threads, 0 = all cores", 0);
+  examples::declare_vote_options(p, a.opt);
   p.integer("--seed", "N", a.seed, "seed of the synthetic scene");
   p.integer("--azimuth-steps", "A", a.azimuth_steps, "azimuth resolution of the synthetic scene",
             1);
@@ -75,34 +70,19 @@ cli::Parser parser(Args& a) {
   return p;
 }
 
+using examples::select_rows;
+
 /// Parses the arguments after the program name; throws cli::usage_error.
 Args parse(const std::vector<std::string>& argv) {
-  Args a;
-  if (!parser(a).parse(argv)) {
-    a = Args();
-    a.help = true;
-    return a;
-  }
-  if (!(a.lr > 0)) cli::usage("--lr must be > 0");
+  const Args a = cli::parse_args<Args>(argv, parser);
+  if (!a.help && !(a.lr > 0)) cli::usage("--lr must be > 0");
   return a;
-}
-
-std::string usage_text() {
-  Args defaults;
-  return parser(defaults).help();
 }
 
 struct Pair {
   Cloud P0, P1, gt0;
   std::string name;
 };
-
-Cloud select(const Cloud& m, const Eigen::VectorXi& keep) {
-  Cloud out(keep.sum(), 3);
-  for (Eigen::Index i = 0, r = 0; i < m.rows(); ++i)
-    if (keep[i]) out.row(r++) = m.row(i);
-  return out;
-}
 
 Pair load(const Args& a) {
   if (a.data.empty()) {
@@ -117,17 +97,10 @@ Pair load(const Args& a) {
   namespace npy = rvloss::npy;
   const Eigen::VectorXi keep0 = 1 - npy::load_labels(a.data + "/ground0.npy").array();
   const Eigen::VectorXi keep1 = 1 - npy::load_labels(a.data + "/ground1.npy").array();
-  return {select(npy::load_matrix<float>(a.data + "/pc0.npy", 3), keep0),
-          select(npy::load_matrix<float>(a.data + "/pc1.npy", 3), keep1),
-          select(npy::load_matrix<float>(a.data + "/flow0.npy", 3), keep0),
+  return {select_rows(npy::load_matrix<float>(a.data + "/pc0.npy", 3), keep0),
+          select_rows(npy::load_matrix<float>(a.data + "/pc1.npy", 3), keep1),
+          select_rows(npy::load_matrix<float>(a.data + "/flow0.npy", 3), keep0),
           a.data + " (ground removed)"};
-}
-
-Eigen::VectorXi cluster(const Cloud& P, const Args& a) {
-  if (a.cluster == "dbscan") return rvloss::dbscan(P, a.eps, a.min_points, a.opt.num_threads);
-  rvloss::HdbscanParams h = rvloss::HdbscanParams::opensceneflow();
-  h.num_threads = a.opt.num_threads;
-  return rvloss::hdbscan(P, h);
 }
 
 /// Mean EPE (m) of `flow` on dynamic (|gt| >= 0.05 m) and static points.
@@ -165,12 +138,13 @@ int main(int argc, char** argv) {
   try {
     const Args args = parse(cli::arguments(argc, argv));
     if (args.help) {
-      std::fputs(usage_text().c_str(), stdout);
+      std::fputs(cli::usage_of<Args>(parser).c_str(), stdout);
       return 0;
     }
     const auto start = std::chrono::steady_clock::now();
     const Pair p = load(args);
-    const Eigen::VectorXi c0 = cluster(p.P0, args), c1 = cluster(p.P1, args);
+    const Eigen::VectorXi c0 = examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
+                          c1 = examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
     const Eigen::Index L0 = p.P0.rows();
     // Parameter group of each point: its cluster, or its own group when unclustered / --model
     // point.

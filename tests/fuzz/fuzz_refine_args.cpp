@@ -48,10 +48,11 @@ std::vector<std::string> command_line(const Args& a) {
   add("--out", a.out);
   add("--json", a.json);
   add("--png", a.png);
-  c.insert(c.end(), {"--cluster", a.cluster, "--metrics", a.metrics_preset});
-  c.insert(c.end(), {"--eps", number(a.eps), "--png-resolution", number(a.png_resolution)});
+  c.insert(c.end(), {"--cluster", a.clustering.method, "--metrics", a.metrics_preset});
+  c.insert(c.end(),
+           {"--eps", number(a.clustering.eps), "--png-resolution", number(a.png_resolution)});
   c.insert(c.end(), {"--png-radius", std::to_string(a.png_radius), "--min-points",
-                     std::to_string(a.min_points), "--k", std::to_string(a.opt.k)});
+                     std::to_string(a.clustering.min_points), "--k", std::to_string(a.opt.k)});
   c.insert(c.end(),
            {"--step", number(a.opt.voting_step), "--threads", std::to_string(a.opt.num_threads)});
   c.insert(c.end(), {"--selection", rvloss::to_string(a.opt.selection), "--rigid-model",
@@ -108,7 +109,7 @@ int refine_args_one(const std::uint8_t* data, std::size_t size) {
   expect(single + !a.dirs.empty() + !a.list.empty() == 1, "exactly one input mode");
   expect(!single || (!a.single.target.empty() && !a.single.flow.empty()), "a whole frame");
   expect(!a.out.empty() && a.opt.num_threads >= 0, "--out given, --threads >= 0");
-  expect(a.cluster == "hdbscan" || a.cluster == "dbscan", "--cluster valid");
+  expect(a.clustering.method == "hdbscan" || a.clustering.method == "dbscan", "--cluster valid");
   expect(a.metrics_preset == "official" || a.metrics_preset == "opensceneflow", "--metrics valid");
   Args b;
   expect(parses(command_line(a), b, why), "the canonical command line parses", why);
