@@ -20,9 +20,12 @@ if $ci && [ ! -f "$root/../shared/data/av2-demo/pc0.npy" ]; then
 fi
 if [ "${1:-}" = "--sanitize" ]; then
   build="$root/build/asan"
-  flags=(-DCMAKE_BUILD_TYPE=Debug -DRVLOSS_BUILD_BENCH=OFF
+  # -g1 (line tables) replaces Debug's -g, which takes ~1.6x the compile time. The consumer
+  # builds (they compile without the sanitizers) ran in the plain pass; the fuzz inputs' replay
+  # runs under ASan + UBSan in scripts/fuzz.sh.
+  flags=(-DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG= -DRVLOSS_BUILD_BENCH=OFF
+         -DRVLOSS_FUZZ_REPLAY=OFF
          "-DCMAKE_CXX_FLAGS=-O1 -g1 -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer")
-  # The consumer builds (they compile without the sanitizers) ran in the plain pass.
   ctest_args=(-E '^consumer_')
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1
 else

@@ -139,7 +139,12 @@ endif()
 add_subdirectory(cuda)
 
 # Fuzz targets: the seed and regression corpora replayed by every build (tests/fuzz).
-add_subdirectory(fuzz)
+# scripts/test.sh --sanitize turns the replay off: scripts/fuzz.sh runs the same inputs under
+# ASan + UBSan (clang) as it starts each target.
+option(RVLOSS_FUZZ_REPLAY "Replay the fuzz seeds and regression inputs in ctest" ON)
+if(RVLOSS_FUZZ_REPLAY)
+  add_subdirectory(fuzz)
+endif()
 
 # The examples' command-line parser (examples/common/cli.hpp) and rvloss-refine's options.
 add_executable(cli_tests test_cli.cpp)
