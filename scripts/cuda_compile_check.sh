@@ -18,6 +18,6 @@ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_TESTS=ON 
   -DRVLOSS_BUILD_BENCH=OFF -DRVLOSS_BUILD_EXAMPLES=OFF -DRVLOSS_WERROR=ON -DRVLOSS_CUDA=ON \
   -DRVLOSS_CUDA_OMP_TESTS=OFF -DCMAKE_CUDA_COMPILER="$nvcc" "-DCMAKE_CUDA_ARCHITECTURES=$archs" \
   >/dev/null
-cmake --build "$build" -j "$(nproc)" --target rvloss_cuda_compile_check rvloss_cuda_tests
+cmake --build "$build" -j "$(nproc)" --target rvloss_cuda_builds  # both, side by side
 "$build/tests/cuda/rvloss_cuda_compile_check"
 echo "cuda_compile_check: rvloss::cuda and its tests compile and link for sm ${archs//;/, } without warnings"

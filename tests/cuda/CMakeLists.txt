@@ -61,6 +61,10 @@ if(RVLOSS_CUDA)
   target_compile_definitions(rvloss_cuda_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
   target_link_libraries(rvloss_cuda_tests PRIVATE rvloss::cuda doctest::doctest)
   target_compile_options(rvloss_cuda_tests PRIVATE ${rvloss_nvcc_strict})
+  # Both nvcc builds as one target: make builds the goals of one command line one after the
+  # other, the sources of one goal in parallel (scripts/cuda_compile_check.sh).
+  add_custom_target(rvloss_cuda_builds)
+  add_dependencies(rvloss_cuda_builds rvloss_cuda_compile_check rvloss_cuda_tests)
   # Needs a GPU: registered as a ctest case only on request (bench/cuda/gpu_check.sh).
   option(RVLOSS_CUDA_GPU_TESTS "Register rvloss_cuda_tests with ctest (needs a GPU)" OFF)
   if(RVLOSS_CUDA_GPU_TESTS)
