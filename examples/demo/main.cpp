@@ -71,7 +71,7 @@ cli::Parser parser(Args& a) {
 using examples::select_rows;
 
 Pair synthetic(std::uint64_t seed) {
-  rvloss::SceneParams params;
+  rvloss::SceneOptions params;
   params.seed = seed;
   const rvloss::ScenePair s = rvloss::make_scene(params);
   Pair p{s.P0.cast<float>(),
@@ -141,8 +141,10 @@ int main(int argc, char** argv) {
                 ms_since(t0));
 
     t0 = std::chrono::steady_clock::now();
-    const Eigen::VectorXi c0 = examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
-                          c1 = examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
+    const Eigen::VectorXi c0 =
+                              examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
+                          c1 =
+                              examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
     std::printf("[2/3] %s: %d + %d clusters, %td + %td unclustered points in %.1f ms\n",
                 args.clustering.name().c_str(), c0.maxCoeff() + 1, c1.maxCoeff() + 1,
                 (c0.array() < 0).count(), (c1.array() < 0).count(), ms_since(t0));

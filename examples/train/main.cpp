@@ -86,7 +86,7 @@ struct Pair {
 
 Pair load(const Args& a) {
   if (a.data.empty()) {
-    rvloss::SceneParams params;
+    rvloss::SceneOptions params;
     params.seed = a.seed;
     params.azimuth_steps = a.azimuth_steps;
     const rvloss::ScenePair s = rvloss::make_scene(params);
@@ -143,8 +143,10 @@ int main(int argc, char** argv) {
     }
     const auto start = std::chrono::steady_clock::now();
     const Pair p = load(args);
-    const Eigen::VectorXi c0 = examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
-                          c1 = examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
+    const Eigen::VectorXi c0 =
+                              examples::cluster_labels(p.P0, args.clustering, args.opt.num_threads),
+                          c1 =
+                              examples::cluster_labels(p.P1, args.clustering, args.opt.num_threads);
     const Eigen::Index L0 = p.P0.rows();
     // Parameter group of each point: its cluster, or its own group when unclustered / --model
     // point.

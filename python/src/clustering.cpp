@@ -9,8 +9,8 @@ namespace rvloss::python {
 
 namespace {
 
-const ParamTable<rvloss::HdbscanParams>& hdbscan_table() {
-  using P = rvloss::HdbscanParams;
+const ParamTable<rvloss::HdbscanOptions>& hdbscan_table() {
+  using P = rvloss::HdbscanOptions;
   using rvloss::ClusterSelection;
   static const ParamTable<P> table([](auto&& f) {
     f("min_cluster_size", &P::min_cluster_size,
@@ -33,16 +33,16 @@ const ParamTable<rvloss::HdbscanParams>& hdbscan_table() {
   return table;
 }
 
-rvloss::HdbscanParams hdbscan_params(const nb::kwargs& kwargs) {
+rvloss::HdbscanOptions hdbscan_params(const nb::kwargs& kwargs) {
   PyObject* ms = PyDict_GetItemString(kwargs.ptr(), "min_samples");
-  rvloss::HdbscanParams p = hdbscan_table().read(kwargs, "hdbscan");
+  rvloss::HdbscanOptions p = hdbscan_table().read(kwargs, "hdbscan");
   if (ms && ms != Py_None && p.min_samples < 1)
     value_error("min_samples", "must be >= 1 or None, got " + std::to_string(p.min_samples));
   return p;
 }
 
 template <class S>
-rvloss::HdbscanResult hdbscan_as(const Array& a, const rvloss::HdbscanParams& p) {
+rvloss::HdbscanResult hdbscan_as(const Array& a, const rvloss::HdbscanOptions& p) {
   const Cloud<S> points(a);
   return translate({}, [&] {
     nb::gil_scoped_release nogil;
@@ -53,7 +53,7 @@ rvloss::HdbscanResult hdbscan_as(const Array& a, const rvloss::HdbscanParams& p)
 rvloss::HdbscanResult hdbscan_full(nb::handle points, const nb::kwargs& kwargs) {
   const Array a = import_array(points, "points");
   const int bytes = cloud_bytes(a, "points");
-  const rvloss::HdbscanParams p = hdbscan_params(kwargs);
+  const rvloss::HdbscanOptions p = hdbscan_params(kwargs);
   return bytes == 4 ? hdbscan_as<float>(a, p) : hdbscan_as<double>(a, p);
 }
 
