@@ -11,14 +11,18 @@ rvloss_dump reports it), the best CPU times of the whole rvloss_dump process (us
 which time slices of other jobs on a busy machine inflate less than wall time; input and
 output included) and their ratios new / base.
 
+With --options "ARGS" (repeatable), every pair also runs with those `rvloss_dump compute`
+options (e.g. "--selection consistency --rigid-model se2", "--float"), one row each.
+
 usage: same_outputs.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR] [--repeat 5]
-                         [--threads 1,2]
+                         [--threads 1,2] [--options ARGS ...]
 """
 
 import argparse
 import os
 import re
 import resource
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -36,7 +40,7 @@ def cpu_children():
     return u.ru_utime + u.ru_stime
 
 
-def run(build, indir, outdir, threads):
+def run(build, indir, outdir, threads, options=()):
     """(compute() wall seconds, CPU seconds of the process)."""
     os.makedirs(outdir, exist_ok=True)
     before = cpu_children()
@@ -48,6 +52,7 @@ def run(build, indir, outdir, threads):
             outdir,
             "--threads",
             str(threads),
+            *options,
         ],
         check=True,
         capture_output=True,
@@ -76,6 +81,7 @@ def main():
     ap.add_argument("--av2", default=None, help="folder laid out like shared/data/av2-demo")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--options", action="append", default=[], help="rvloss_dump compute options")
     args = ap.parse_args()
     work = tempfile.mkdtemp(prefix="rvloss_builds_")
     pairs = write_pairs(args.new, args.sizes, args.av2, root=work)
@@ -85,14 +91,19 @@ def main():
     )
     print("|---|---|---|---|---|---|---|---|---|")
     same_all = True
-    for name, indir in pairs:
+    runs = [
+        (f"{name} {opts}".strip(), indir, shlex.split(opts), tag)
+        for name, indir in pairs
+        for tag, opts in enumerate([""] + args.options)
+    ]
+    for name, indir, options, tag in runs:
         for threads in (int(t) for t in args.threads.split(",")):
             times = {"base": [], "new": []}
-            outs = {k: os.path.join(indir, f"out_{k}_{threads}") for k in times}
+            outs = {k: os.path.join(indir, f"out_{k}_{threads}_{tag}") for k in times}
             for r in range(args.repeat):
                 for which in ("base", "new") if r % 2 == 0 else ("new", "base"):
                     build = args.base if which == "base" else args.new
-                    times[which].append(run(build, indir, outs[which], threads))
+                    times[which].append(run(build, indir, outs[which], threads, options))
             same = identical(outs["base"], outs["new"])
             same_all &= same
             b, n = (min(t for t, _ in times[k]) for k in ("base", "new"))
