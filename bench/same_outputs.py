@@ -11,11 +11,12 @@ rvloss_dump reports it), the best CPU times of the whole rvloss_dump process (us
 which time slices of other jobs on a busy machine inflate less than wall time; input and
 output included) and their ratios new / base.
 
-With --options "ARGS" (repeatable), every pair also runs with those `rvloss_dump compute`
-options (e.g. "--selection consistency --rigid-model se2", "--float"), one row each.
+With --options="ARGS" (repeatable; the "=" keeps argparse from taking ARGS for its own
+options), every pair also runs with those `rvloss_dump compute` options (e.g. "--selection
+consistency --rigid-model se2", "--float"), one row each.
 
 usage: same_outputs.py --base BUILD_A --new BUILD_B [--sizes 40000] [--av2 DIR] [--repeat 5]
-                         [--threads 1,2] [--options ARGS ...]
+                         [--threads 1,2] [--options="ARGS" ...]
 """
 
 import argparse
