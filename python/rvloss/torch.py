@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import numbers
-import os
 import re
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -279,21 +278,15 @@ def _samples(pc0, pc1, est_flow, labels0, labels1, names):
     return samples, True
 
 
-def _cpu_count() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
 def _vote_all(samples: Sequence[_Sample], opts: dict, workspaces=None):
     """Votes every sample; several at once on threads (the core releases the GIL) that share
-    `num_threads` (0 = all cores). Results do not depend on how threads are shared. Sample i
-    uses workspaces[i] when given."""
+    `num_threads` (0 = torch.get_num_threads(), torch's own intra-op threads, so that a DDP rank
+    or a DataLoader worker uses what torch uses there). Results do not depend on how threads are
+    shared. Sample i uses workspaces[i] when given."""
     ws = list(workspaces) if workspaces is not None else [None] * len(samples)
+    total = opts["num_threads"] or max(1, torch.get_num_threads())
     if len(samples) == 1:
-        return [samples[0].vote(opts, opts["num_threads"], ws[0])]
-    total = opts["num_threads"] or _cpu_count()
+        return [samples[0].vote(opts, total, ws[0])]
     workers = min(len(samples), total)
     per_call = max(1, total // workers)
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="rvloss") as pool:
@@ -525,7 +518,8 @@ def rvloss(
     voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
         As in :func:`rvloss.compute`: the bin width of the vote (m), the candidates per
         cluster, whether the backward term is added, the weights of the rigid and free-form
-        terms, and the threads (0 = all cores; a batch shares them among its samples).
+        terms, and the threads (0 = ``torch.get_num_threads()``, not all cores: set by
+        ``torch.set_num_threads`` or ``OMP_NUM_THREADS``; a batch shares them among its samples).
     selection, rigid_model, yaw_step, se2_gate, se2_iterations
         The opt-in variants of :func:`rvloss.compute` (``'consistency'`` selection, ``'se2'``
         rigid motion and its settings); the defaults are the paper's.
