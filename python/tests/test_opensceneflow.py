@@ -5,100 +5,15 @@ from __future__ import annotations
 import importlib
 import os
 import re
-import sys
 
-import numpy as np
 import pytest
 import rvloss.opensceneflow as osf
 import rvloss.torch as rt
 import torch
-from torch_scenes import make_pair
+from opensceneflow_trainers import fake_tree, loss_dict, trainer_inputs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TERMS = ("rigid0", "free0", "rigid1", "free1")
-
-
-def stored(c: np.ndarray, convention: str, rng) -> np.ndarray:
-    """rvloss labels (-1 = noise, clusters >= 0) as OpenSceneFlow stores them: "plain" has 0 =
-    noise and clusters from 1; "seflow_auto" has 0 = background, 1 = dynamic but no cluster and
-    clusters from 2 (its shiftClusterid)."""
-    if convention == "plain":
-        return np.where(c >= 0, c + 1, 0).astype(np.int16)
-    s = np.where(c >= 0, c + 2, 0)
-    noise = np.flatnonzero(c < 0)
-    s[noise[rng.random(noise.size) < 0.5]] = 1
-    return s.astype(np.int16)
-
-
-def trainer_inputs(sizes, convention="plain", seed=0):
-    """What the trainer holds before its loss: the collated `batch` (clouds padded with NaN,
-    labels padded with 0, as its collate function pads them) and the model's `res_dict`
-    (valid points per sample, their indices into the padded rows, the predicted flows).
-    Returns (batch, res, per-sample reference inputs with rvloss labels)."""
-    rng = np.random.default_rng(seed)
-    pcs0, pcs1, labs0, labs1, idx0, idx1, flows, ref = [], [], [], [], [], [], [], []
-    for b, n in enumerate(sizes):
-        P0, P1, F0, c0, c1 = make_pair(n, 100 + b)
-        # Points the model drops (outside its range): the labels follow its valid indices.
-        v0 = np.sort(rng.choice(len(P0), len(P0) - len(P0) // 20, replace=False))
-        v1 = np.sort(rng.choice(len(P1), len(P1) - len(P1) // 20, replace=False))
-        pcs0.append(torch.from_numpy(P0).float())
-        pcs1.append(torch.from_numpy(P1).float())
-        labs0.append(torch.from_numpy(stored(c0, convention, rng)))
-        labs1.append(torch.from_numpy(stored(c1, convention, rng)))
-        idx0.append(torch.from_numpy(v0))
-        idx1.append(torch.from_numpy(v1))
-        flows.append(torch.from_numpy(F0[v0]).float().requires_grad_())
-        ref.append(
-            (
-                torch.from_numpy(P0[v0]).float(),
-                torch.from_numpy(P1[v1]).float(),
-                flows[-1],
-                torch.from_numpy(c0[v0]),
-                torch.from_numpy(c1[v1]),
-            )
-        )
-    pad = torch.nn.utils.rnn.pad_sequence
-    batch = {
-        "pose0": [torch.eye(4) for _ in sizes],
-        "pc0": pad(pcs0, batch_first=True, padding_value=float("nan")),
-        "pc1": pad(pcs1, batch_first=True, padding_value=float("nan")),
-        "pc0_dynamic": pad(labs0, batch_first=True, padding_value=0),
-        "pc1_dynamic": pad(labs1, batch_first=True, padding_value=0),
-    }
-    res = {
-        "pc0_points_lst": [batch["pc0"][i][idx0[i]] for i in range(len(sizes))],
-        "pc1_points_lst": [batch["pc1"][i][idx1[i]] for i in range(len(sizes))],
-        "pc0_valid_point_idxes": idx0,
-        "pc1_valid_point_idxes": idx1,
-        "flow": flows,
-    }
-    return batch, res, ref
-
-
-def loss_dict(batch, res, add_seloss):
-    """The dict the trainer's ssl_loss_calculator hands to its loss function."""
-    bz = len(batch["pose0"])
-    d = {
-        "pc0_list": [res["pc0_points_lst"][i] for i in range(bz)],
-        "est_flow_list": [res["flow"][i] for i in range(bz)],
-        "pc0_labels_list": [
-            batch["pc0_dynamic"][i][res["pc0_valid_point_idxes"][i]] for i in range(bz)
-        ],
-        "batch_size": bz,
-    }
-    frames = [
-        k[: -len("_points_lst")] for k in res if k.startswith("pc") and k.endswith("_points_lst")
-    ]
-    frames.remove("pc0")
-    for f in frames:
-        d[f"{f}_list"] = [res[f"{f}_points_lst"][i] for i in range(bz)]
-        d[f"{f}_labels_list"] = [
-            batch[f"{f}_dynamic"][i][res[f"{f}_valid_point_idxes"][i]] for i in range(bz)
-        ]
-    d["loss_weights_dict"] = add_seloss
-    d["cluster_loss_args"] = {}
-    return d
 
 
 def trainer_total(loss_fn, d, add_seloss):
@@ -165,43 +80,27 @@ def test_to_rvloss_labels():
     assert osf.to_rvloss_labels(lab.to(torch.uint8)).dtype == torch.int32
 
 
-def _docs_lines():
-    """The lines docs/python.md tells OpenSceneFlow users to add to src/lossfuncs/."""
-    path = os.path.join(ROOT, "docs", "python.md")
+def docs_block(marker: str) -> str:
+    """The python block after <!-- MARKER --> in docs/opensceneflow.md."""
+    path = os.path.join(ROOT, "docs", "opensceneflow.md")
     with open(path) as f:
         text = f.read()
-    m = re.search(r"<!-- opensceneflow-lines -->\s*```python\n(.*?)```", text, re.DOTALL)
-    assert m, f"{path}: no python block after <!-- opensceneflow-lines -->"
+    m = re.search(rf"<!-- {marker} -->\s*```python\n(.*?)```", text, re.DOTALL)
+    assert m, f"{path}: no python block after <!-- {marker} -->"
     return m.group(1)
 
 
-def test_documented_lines_make_loss_fn_rvLoss_work(tmp_path, monkeypatch):
-    # A src/lossfuncs/ laid out like OpenSceneFlow's: the package collects the names of
-    # selfsupervise.py ending in "Loss" as its self-supervised losses, and the trainer looks
-    # loss_fn up as an attribute of src.lossfuncs.
-    pkg = tmp_path / "src" / "lossfuncs"
-    pkg.mkdir(parents=True)
-    (tmp_path / "src" / "__init__.py").write_text("")
-    (pkg / "__init__.py").write_text(
-        "from .selfsupervise import *\n"
-        "from . import selfsupervise as _s\n"
-        "SSL_LOSSES_FN = {n for n in dir(_s) if n.endswith('Loss') and callable(getattr(_s, n))}\n"
-    )
-    (pkg / "selfsupervise.py").write_text(
-        "import torch\n\n\ndef seflowLoss(res_dict, timer=None):\n"
-        "    return {}\n\n\n" + _docs_lines()
-    )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    for name in [m for m in sys.modules if m == "src" or m.startswith("src.")]:
-        monkeypatch.delitem(sys.modules, name)
-    lossfuncs = importlib.import_module("src.lossfuncs")
-    assert "rvLoss" in lossfuncs.SSL_LOSSES_FN
-    loss_fn = importlib.import_module("src.lossfuncs").rvLoss
+@pytest.mark.parametrize("package", [True, False])
+def test_documented_lines_make_loss_fn_rvLoss_work(tmp_path, monkeypatch, package):
+    import_func = fake_tree(tmp_path, monkeypatch, docs_block("osf-lossfuncs"), package=package)
+    if package:
+        assert "rvLoss" in importlib.import_module("src.lossfuncs").SSL_LOSSES_FN
+    loss_fn = import_func("src.lossfuncs.rvLoss")
 
-    batch, res, _ = trainer_inputs((400, 600), "seflow_auto", seed=3)
+    batch, res, _ = trainer_inputs((400, 600), "plain", seed=3)
     add = {"rvloss": 1.0}
     _out, total = trainer_total(loss_fn, loss_dict(batch, res, add), add)
-    ref = osf.rvLoss(loss_dict(batch, res, add), noise_labels=(0, 1))
+    ref = osf.rvLoss(loss_dict(batch, res, add))
     assert total.item() == ref["rvloss"].item()
 
 
