@@ -9,7 +9,9 @@ that requires grad), then times what their trainer does per step with ``loss_fn=
 - ``current``: ssl_loss_calculator's list-form dict, one rvLoss call per batch, the sum of the
   non-NaN terms weighted by add_seloss = {rvloss: 1.0}, ``backward()``;
 - ``older``: the older trainers' loop, one per-sample dict and rvLoss call per sample, the sum of
-  res_loss['loss'], ``backward()``.
+  res_loss['loss'], ``backward()``;
+- ``torch op``: the baseline, ``rvloss.torch.rvloss`` on the same lists and ``backward()``
+  (what the drop-in adds is the difference).
 
 At batch sizes 1 and 4 (--batch), wall seconds (perf_counter) and CPU seconds of the process
 (process_time: all its threads) per step, divided by the batch size: the median of --reps
@@ -36,7 +38,8 @@ import h5py
 import numpy as np
 import torch
 from rvloss.datasets import synthetic
-from rvloss.opensceneflow import cluster_auto, make_loss
+from rvloss.opensceneflow import cluster_auto, make_loss, to_rvloss_labels
+from rvloss.torch import rvloss
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -96,6 +99,14 @@ def step_older(fn, pairs):
     total.backward()
 
 
+def step_direct(fn, pairs):
+    del fn
+    flows = [p[2].clone().requires_grad_() for p in pairs]
+    labels = [[to_rvloss_labels(p[j]) for p in pairs] for j in (3, 4)]
+    loss, _ = rvloss([p[0] for p in pairs], [p[1] for p in pairs], flows, *labels)
+    loss.backward()
+
+
 def timed(step, fn, pairs, reps):
     step(fn, pairs)  # warm-up
     wall, cpu = [], []
@@ -149,7 +160,12 @@ def main() -> int:
             for b in sizes:
                 pairs = [pool[i % len(pool)] for i in range(b)]
                 pts = int(np.mean([len(p[0]) for p in pairs]))
-                for label, step in (("current", step_current), ("older", step_older)):
+                steps = (
+                    ("current", step_current),
+                    ("older", step_older),
+                    ("torch op", step_direct),
+                )
+                for label, step in steps:
                     wall, cpu = timed(step, fn, pairs, args.reps)
                     print(
                         f"{name:<10} {pts:>13} {label:>8} {b:>5} {wall:>13.4f} {cpu:>12.4f}",
