@@ -1,8 +1,10 @@
 #include <doctest/doctest.h>
 
+#include <atomic>
 #include <limits>
 #include <map>
 #include <rvloss/vote/clusters.hpp>
+#include <thread>
 #include <vector>
 
 TEST_CASE("clusters: labels >= 0 group by label, every negative label is a singleton") {
@@ -57,4 +59,33 @@ TEST_CASE("clusters: counting (narrow label range) and sorting (wide range) agre
       ++k;
     }
   }
+}
+
+TEST_CASE("clusters: labels changed by another thread during the call give a valid index") {
+  // The Python bindings read labels in place with the GIL released: another thread may change
+  // them mid-call. Whatever was read, the index must be a grouping of all points.
+  Eigen::VectorXi c(4000);
+  for (Eigen::Index i = 0; i < c.size(); ++i) c[i] = static_cast<int>(i % 7);
+  std::atomic<bool> stop{false};
+  std::thread writer([&] {
+    volatile int* p = c.data();
+    for (unsigned k = 0; !stop.load(std::memory_order_relaxed); ++k)
+      for (Eigen::Index i = 0; i < c.size(); i += 3)
+        p[i] = (k & 1) ? 5000 + static_cast<int>(i) : -1;
+  });
+  bool valid = true;
+  for (int round = 0; round < 300 && valid; ++round) {
+    const auto ci = rvloss::make_clusters(c);
+    std::vector<int> seen(static_cast<std::size_t>(c.size()), 0);
+    valid = ci.offsets.size() == ci.size() + 1 && ci.offsets.front() == 0 &&
+            ci.offsets.back() == static_cast<std::uint32_t>(c.size()) &&
+            ci.order.size() == static_cast<std::size_t>(c.size());
+    for (std::size_t k = 0; valid && k < ci.size(); ++k)
+      valid = ci.offsets[k] < ci.offsets[k + 1] && (ci.labels[k] >= 0 || ci.cluster_size(k) == 1);
+    for (std::size_t i = 0; valid && i < ci.order.size(); ++i)
+      valid = ci.order[i] < seen.size() && ++seen[ci.order[i]] == 1;
+  }
+  stop = true;
+  writer.join();
+  CHECK(valid);
 }

@@ -26,22 +26,25 @@ struct ClusterIndex {
   std::uint32_t cluster_size(std::size_t c) const { return offsets[c + 1] - offsets[c]; }
 };
 
-/// Builds the cluster index of `labels` (#P).
+/// Builds the cluster index of `labels` (#P). Each label is read exactly once (into a copy):
+/// labels that another thread changes during the call give the index of the values read,
+/// never an out-of-range access.
 inline ClusterIndex make_clusters(const Eigen::Ref<const Eigen::VectorXi>& labels) {
   const Eigen::Index n = labels.size();
   detail::require(static_cast<std::uint64_t>(n) < std::numeric_limits<std::uint32_t>::max(),
                   "labels", "too many points: ", n);
+  const std::vector<int> label(labels.data(), labels.data() + n);
+  const auto count = static_cast<std::size_t>(n);
   ClusterIndex ci;
-  ci.order.reserve(static_cast<std::size_t>(n));
+  ci.order.reserve(count);
   std::int64_t lo = std::numeric_limits<int>::max(), hi = -1;
-  for (Eigen::Index i = 0; i < n; ++i)
-    if (labels[i] >= 0)
-      lo = std::min<std::int64_t>(lo, labels[i]), hi = std::max<std::int64_t>(hi, labels[i]);
+  for (const int l : label)
+    if (l >= 0) lo = std::min<std::int64_t>(lo, l), hi = std::max<std::int64_t>(hi, l);
   if (hi >= 0 && hi - lo < 4 * static_cast<std::int64_t>(n) + 1024) {
     // Counting sort over the label range: stable, so points stay in index order.
     std::vector<std::uint32_t> start(static_cast<std::size_t>(hi - lo + 2), 0);
-    for (Eigen::Index i = 0; i < n; ++i)
-      if (labels[i] >= 0) ++start[static_cast<std::size_t>(labels[i] - lo + 1)];
+    for (const int l : label)
+      if (l >= 0) ++start[static_cast<std::size_t>(l - lo + 1)];
     for (std::int64_t v = 0; v <= hi - lo; ++v) {
       const auto u = static_cast<std::size_t>(v);
       if (start[u + 1] > 0) {
@@ -51,13 +54,13 @@ inline ClusterIndex make_clusters(const Eigen::Ref<const Eigen::VectorXi>& label
       start[u + 1] += start[u];
     }
     ci.order.resize(start.back());
-    for (Eigen::Index i = 0; i < n; ++i)
-      if (labels[i] >= 0)
-        ci.order[start[static_cast<std::size_t>(labels[i] - lo)]++] = static_cast<std::uint32_t>(i);
+    for (std::size_t i = 0; i < count; ++i)
+      if (label[i] >= 0)
+        ci.order[start[static_cast<std::size_t>(label[i] - lo)]++] = static_cast<std::uint32_t>(i);
   } else if (hi >= 0) {
     std::vector<std::pair<int, std::uint32_t>> labelled;
-    for (Eigen::Index i = 0; i < n; ++i)
-      if (labels[i] >= 0) labelled.emplace_back(labels[i], static_cast<std::uint32_t>(i));
+    for (std::size_t i = 0; i < count; ++i)
+      if (label[i] >= 0) labelled.emplace_back(label[i], static_cast<std::uint32_t>(i));
     std::sort(labelled.begin(), labelled.end());
     for (std::size_t i = 0; i < labelled.size(); ++i) {
       if (i == 0 || labelled[i].first != labelled[i - 1].first) {
@@ -67,10 +70,10 @@ inline ClusterIndex make_clusters(const Eigen::Ref<const Eigen::VectorXi>& label
       ci.order.push_back(labelled[i].second);
     }
   }
-  for (Eigen::Index i = 0; i < n; ++i)
-    if (labels[i] < 0) {
+  for (std::size_t i = 0; i < count; ++i)
+    if (label[i] < 0) {
       ci.offsets.push_back(static_cast<std::uint32_t>(ci.order.size()));
-      ci.labels.push_back(labels[i]);
+      ci.labels.push_back(label[i]);
       ci.order.push_back(static_cast<std::uint32_t>(i));
     }
   ci.offsets.push_back(static_cast<std::uint32_t>(ci.order.size()));
