@@ -767,10 +767,16 @@ def test_scene_update_is_all_or_nothing(data, tmp_path):
         up.commit()
     with h5py.File(path, "r") as f:
         assert f[layout.frame_keys(f)[0]]["x"][()].tolist() == [0.0, 1.0, 2.0]
-    # A stale copy of an interrupted run is removed by the next update of the scene.
-    stale = atomic.temp_name(path)
+    # A stale copy of an interrupted run (its process is gone) is removed by the next update
+    # of the scene; this process's own copies are not stale.
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    live = atomic.temp_name(path)
+    stale = live.with_name(live.name.replace(f"-{os.getpid()}-", f"-{gone.pid}-"))
     stale.write_bytes(b"partial")
+    live.write_bytes(b"live")
     assert atomic.stale_temps(path) == [stale]
+    live.unlink()
     with atomic.SceneUpdate(path):
         pass
     assert not stale.exists()

@@ -10,10 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import threading
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -121,12 +119,27 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--flow-key", required=True, metavar="NAME", help="the stored flow to refine")
     r.add_argument(
         "--voting-step",
+        "--step",
+        dest="voting_step",
         type=_positive_float,
         default=0.01,
         metavar="M",
-        help="voting bin size in metres (default 0.01)",
+        help="voting bin size in metres (default 0.01; --step: the same)",
     )
     r.add_argument("--k", type=_positive_int, default=10, help="candidates per cluster (10)")
+    r.add_argument(
+        "--selection",
+        choices=("votes", "consistency"),
+        default="votes",
+        help="how each cluster's rigid flow is chosen: the paper's stage-2 vote (default) or "
+        "'consistency' (docs/semantics.md, Beyond the paper)",
+    )
+    r.add_argument(
+        "--rigid-model",
+        choices=("translation", "se2"),
+        default="translation",
+        help="one translation per cluster (the paper's, default) or a translation and a yaw",
+    )
     r.add_argument(
         "--cluster-key",
         default="cluster",
@@ -149,6 +162,18 @@ def parser() -> argparse.ArgumentParser:
         help="also write the results as JSON to FILE ('-': to stdout, and the table to stderr)",
     )
     e.add_argument(
+        "--index",
+        metavar="FILE",
+        help="evaluate exactly the frames of OpenSceneFlow's index pickle FILE "
+        "(index_eval.pkl, assets/docs/index_eval_v2.pkl: (scene_id, timestamp) pairs); the "
+        "report lists the frames it names that could not be evaluated",
+    )
+    e.add_argument(
+        "--strict",
+        action="store_true",
+        help="with --index: fail before any work if a frame of the index cannot be evaluated",
+    )
+    e.add_argument(
         "--convention",
         choices=("official", "opensceneflow"),
         default="official",
@@ -167,6 +192,8 @@ def _options(args) -> dict:
         "voting_step",
         "k",
         "cluster_key",
+        "selection",
+        "rigid_model",
     ):
         if hasattr(args, name):
             o[name] = getattr(args, name)
@@ -257,34 +284,22 @@ def _json_safe(v):
     return v
 
 
-def _write_atomic(path: str, text: str) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".rvloss-", suffix=".tmp", dir=d)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def eval_report(run: _Run, data_dir: str, convention: str) -> dict:
+def eval_report(run: _Run, data_dir: str, convention: str, index: dict | None = None) -> dict:
     results = {}
     for k in run.keys:
         if run.frames_with[k] == 0:
             continue
         results[k] = {"frames": run.frames_with[k], **run.accumulators[k].report()}
-    return {
+    rep = {
         "data_dir": str(data_dir),
         "convention": convention,
         "flow_key": run.options["flow_key"],
         "results": results,
         "failed": [{"file": f, "frame": fr, "error": m} for f, fr, m in run.failed],
     }
+    if index is not None:
+        rep["index"] = index
+    return rep
 
 
 def print_eval_table(report: dict, out=sys.stdout) -> None:
@@ -318,25 +333,36 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    from . import commands, layout, runner
+    from . import atomic, commands, layout, runner
     from .progress import Progress
 
     options = _options(args)
     if args.command == "eval":
         options["convention"] = args.convention
+    index_pairs = None
     try:
+        if getattr(args, "strict", False) and not args.index:
+            raise ValueError("--strict: goes with --index")
+        if getattr(args, "index", None):
+            index_pairs = layout.read_index(args.index)
         paths = layout.list_scenes(args.data_dir, args.scenes)
+        json_out = getattr(args, "json", None)
+        if json_out and json_out != "-":
+            atomic.check_output(json_out, "--json", inputs=paths)
     except ValueError as e:
         print(f"rvloss {args.command}: {e}", file=sys.stderr)
         return EXIT_USAGE
-    json_out = getattr(args, "json", None)
-    if (
-        json_out
-        and json_out != "-"
-        and not os.path.isdir(os.path.dirname(os.path.abspath(json_out)))
-    ):
-        print(f"rvloss eval: --json: folder of {json_out} does not exist", file=sys.stderr)
-        return EXIT_USAGE
+    wanted: dict[str, set[str]] | None = None
+    index_missing: list[tuple[str, str, str]] = []  # scene id, frame, why
+    if index_pairs is not None:
+        by_stem = {p.stem: p for p in paths}
+        wanted = {}
+        for scene, key in index_pairs:
+            if scene in by_stem:
+                wanted.setdefault(scene, set()).add(key)
+            elif args.scenes is None:
+                index_missing.append((scene, key, f"no scene file {scene}.h5"))
+        paths = [p for p in paths if p.stem in wanted]
     use_ray = args.ray is not None
     workers = args.workers
     if "threads" not in options:
@@ -349,18 +375,55 @@ def main(argv=None) -> int:
 
     cmd = commands.make(args.command, options)
     tasks, plan_failures = [], []
-    done = not_applicable = 0
+    done = not_applicable = has_input = 0
     for p in paths:
         try:
             with h5py.File(p, "r") as f:
-                pl = cmd.plan(f)
+                pl = cmd.plan(f) if wanted is None else cmd.plan(f, wanted[p.stem])
         except Exception as e:  # noqa: BLE001 - an unreadable file is one failed scene
             plan_failures.append((str(p), f"cannot read the file: {type(e).__name__}: {e}"))
+            if wanted is not None:
+                index_missing += [(p.stem, k, "the file cannot be read") for k in wanted[p.stem]]
             continue
         done += pl.done
         not_applicable += pl.not_applicable
+        has_input += pl.has_input
+        index_missing += [(p.stem, k, why) for k, why in pl.missing]
         if pl.keys:
             tasks.append(runner.Task(str(p), pl.keys))
+    if index_pairs is not None:
+        in_scenes = sum(len(v) for v in wanted.values())
+        print(
+            f"rvloss eval: --index {args.index}: {len(index_pairs)} frames listed"
+            + (f" ({in_scenes} of them in --scenes)" if args.scenes is not None else "")
+            + f", {len(index_missing)} of them cannot be evaluated",
+            file=sys.stderr,
+        )
+        for scene, key, why in index_missing[:20]:
+            print(f"rvloss eval: --index: frame {scene}/{key}: {why}", file=sys.stderr)
+        if len(index_missing) > 20:
+            print(
+                f"rvloss eval: --index: ... and {len(index_missing) - 20} more (--json lists "
+                "them all)",
+                file=sys.stderr,
+            )
+        if args.strict and index_missing:
+            scene, key, why = index_missing[0]
+            print(
+                f"rvloss eval: --strict: frame {scene}/{key} of the index cannot be evaluated "
+                f"({why}); nothing was evaluated",
+                file=sys.stderr,
+            )
+            return EXIT_FAILED
+    nothing = None
+    if not plan_failures and not tasks and not done:
+        if args.command == "cluster":
+            nothing = "no frame found in the scenes"
+        elif args.command == "refine" and has_input == 0:
+            nothing = f"no frame has the dataset {options['flow_key']!r} (--flow-key)"
+    if nothing is not None:
+        print(f"rvloss {args.command}: {nothing}; nothing was done", file=sys.stderr)
+        return EXIT_FAILED
     total = sum(len(t.keys) for t in tasks)
     progress = Progress(total, f"rvloss {args.command}", quiet=args.quiet or total == 0)
     run = _Run(args.command, options, progress)
@@ -431,7 +494,15 @@ def main(argv=None) -> int:
     print(summary, file=sys.stderr)
 
     if args.command == "eval" and not result.interrupted:
-        rep = eval_report(run, args.data_dir, args.convention)
+        index_report = None
+        if index_pairs is not None:
+            index_report = {
+                "file": str(args.index),
+                "frames": len(index_pairs),
+                "evaluated": sum(len(v) for p, v in run.ok.items()),
+                "missing": [{"scene": s_, "frame": k, "why": w} for s_, k, w in index_missing],
+            }
+        rep = eval_report(run, args.data_dir, args.convention, index_report)
         table_out = sys.stderr if args.json == "-" else sys.stdout
         if rep["results"]:
             print_eval_table(rep, table_out)
@@ -449,7 +520,11 @@ def main(argv=None) -> int:
         if args.json == "-":
             print(text)
         elif args.json:
-            _write_atomic(args.json, text + "\n")
+            try:
+                atomic.write_text(args.json, text + "\n")
+            except atomic.WriteError as e:
+                print(f"rvloss eval: --json: {e}", file=sys.stderr)
+                return EXIT_FAILED
         if not rep["results"] and not run.failed:
             return EXIT_FAILED
     if result.interrupted:

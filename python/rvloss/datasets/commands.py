@@ -44,6 +44,8 @@ class Plan:
     keys: list[str] = field(default_factory=list)  # frames to process
     done: int = 0  # frames that already have the output
     not_applicable: int = 0  # frames the command does not apply to (e.g. without the flow)
+    has_input: int = 0  # frames that have the command's input (cluster: all; refine: NAME)
+    missing: list[tuple[str, str]] = field(default_factory=list)  # (frame, why): --index
 
 
 def _version() -> str:
@@ -55,18 +57,44 @@ def _version() -> str:
         return "unknown"
 
 
-def _put(group, name: str, value: np.ndarray, provenance: dict) -> None:
-    """Writes ``value`` as dataset ``name`` of ``group`` (in place when shape and dtype match,
-    so that rewriting leaves no dead space in the file), with a provenance attribute."""
-    if name in group:
-        d = group[name]
-        if hasattr(d, "shape") and d.shape == value.shape and d.dtype == value.dtype:
-            d[...] = value
-            d.attrs["rvloss"] = json.dumps(provenance, sort_keys=True)
-            return
-        del group[name]
-    d = group.create_dataset(name, data=value)
-    d.attrs["rvloss"] = json.dumps(provenance, sort_keys=True)
+def written_by_rvloss(obj) -> bool:
+    """Whether ``obj`` is a dataset this package wrote (it carries the ``rvloss`` attribute)."""
+    return hasattr(obj, "shape") and "rvloss" in obj.attrs
+
+
+def check_output_name(group, name: str, frame: str, overwrite: bool) -> None:
+    """Refuses to write output ``name`` of a frame over something the tool did not write: a
+    group or other object of that name, or (with ``overwrite``) a dataset without the
+    ``rvloss`` attribute. Raises FrameError naming it."""
+    import h5py
+
+    link = group.get(name, getlink=True)
+    if link is None:
+        return
+    if not isinstance(link, h5py.HardLink):
+        raise FrameError(
+            f"{group.name}/{name} exists and is a {type(link).__name__}; rvloss writes its "
+            f"output {name!r} only where nothing of that name is, and leaves it alone",
+            frame,
+        )
+    obj = group[name]
+    if not hasattr(obj, "shape"):
+        raise FrameError(
+            f"{group.name}/{name} exists and is not a dataset; rvloss writes its output "
+            f"{name!r} there only where nothing of that name is, and leaves it alone",
+            frame,
+        )
+    if overwrite and not written_by_rvloss(obj):
+        raise FrameError(
+            f"dataset {group.name}/{name} was not written by rvloss (no 'rvloss' attribute); "
+            "--overwrite replaces only datasets rvloss wrote, so it is left alone",
+            frame,
+        )
+
+
+def has_output(group, name: str) -> bool:
+    """An output that counts as done: a dataset of that name (whoever wrote it)."""
+    return name in group and hasattr(group[name], "shape")
 
 
 def _threads(options: dict) -> int:
@@ -113,42 +141,52 @@ class Command:
     def provenance(self) -> dict:
         return {"command": self.name, "version": _version()}
 
+    def output_names(self) -> tuple[str, ...]:
+        return ()
+
     def process_scene(self, path: str, todo: list[str]) -> Iterator[FrameResult]:
         """Processes frames ``todo`` of scene ``path``, yielding ``(key, error, payload)`` for
         each frame as it is done (error None on success). Writing commands then swap the
         datasets of the frames that worked into the file in one update. Raises when the scene
-        as a whole fails (the file cannot be opened, copied, written or swapped): nothing is
-        written then, whatever was yielded; so does stopping the generator early."""
+        as a whole fails (the file cannot be opened, copied, written, verified or swapped):
+        nothing is written then, whatever was yielded; so does stopping the generator early."""
         import h5py
 
         if not self.writes:
             with h5py.File(path, "r") as f:
-                yield from self._frames(f, todo, write=False)
+                yield from self._frames(f, todo, None)
             return
         update = SceneUpdate(path)
         with update as f:
-            if (yield from self._frames(f, todo, write=True)):
+            if (yield from self._frames(f, todo, update)):
                 update.commit()
 
-    def _frames(self, f, todo, write: bool):
+    def _frames(self, f, todo, update: SceneUpdate | None):
         keys = frame_keys(f)
         index = {k: i for i, k in enumerate(keys)}
-        prov = self.provenance()
+        attrs = {"rvloss": json.dumps(self.provenance(), sort_keys=True)}
+        overwrite = bool(self.options.get("overwrite"))
         written = 0
         for key in todo:
             if key not in index:
                 yield key, f"frame {key} is no longer in the file", None
                 continue
             try:
+                if update is not None:
+                    for name in self.output_names():
+                        check_output_name(f[key], name, key, overwrite)
                 outputs, payload = self.frame(f, keys, index[key])
             except FRAME_ERRORS as e:
                 where = getattr(e, "frame", None)
                 msg = str(e) if where in (None, key) else f"following frame {where}: {e}"
                 yield key, msg, None
                 continue
-            if write:
+            except (KeyError, OSError) as e:  # h5py: a dangling link, a missing external file
+                yield key, f"cannot read the frame: {type(e).__name__}: {e}", None
+                continue
+            if update is not None:
                 for name, value in outputs.items():
-                    _put(f[key], name, value, prov)
+                    update.put(f[key], name, value, attrs)
                 written += 1
             yield key, None, payload
         return written
@@ -159,13 +197,17 @@ class Cluster(Command):
 
     def plan(self, f) -> Plan:
         p = Plan()
-        out = self.options.get("output_key", "cluster")
+        out = self.output_names()[0]
         for key in frame_keys(f):
-            if out in f[key] and not self.options.get("overwrite"):
+            p.has_input += 1
+            if has_output(f[key], out) and not self.options.get("overwrite"):
                 p.done += 1
             else:
                 p.keys.append(key)
         return p
+
+    def output_names(self) -> tuple[str, ...]:
+        return (self.options.get("output_key", "cluster"),)
 
     def provenance(self) -> dict:
         return {**super().provenance(), **cluster_params(self.options)}
@@ -174,7 +216,7 @@ class Cluster(Command):
         key = keys[i]
         fr = Frame(f[key], key)
         labels = cluster_labels(fr.lidar, fr.ground, self.options)
-        return {self.options.get("output_key", "cluster"): labels}, None
+        return {self.output_names()[0]: labels}, None
 
 
 def refine_inputs(
@@ -200,7 +242,14 @@ def refine_inputs(
                 "clusters from 1)",
                 key,
             )
-        c0 = (c[ng0] - 1).astype(np.int32)
+        c0 = c[ng0] - 1
+        if c0.size and c0.max() > np.iinfo(np.int32).max:
+            raise FrameError(
+                f"dataset {cluster_key!r} has label {int(c0.max()) + 1}, beyond the int32 "
+                "range of cluster ids",
+                key,
+            )
+        c0 = c0.astype(np.int32)
     else:
         c0 = cluster_labels(fr0.lidar, fr0.ground, options)[ng0].astype(np.int32) - 1
     return {
@@ -221,8 +270,7 @@ class Refine(Command):
         super().__init__(options)
         self._workspace = None
 
-    @property
-    def outputs(self) -> tuple[str, str]:
+    def output_names(self) -> tuple[str, ...]:
         k = self.options["flow_key"]
         return f"{k}_rvloss_rigid", f"{k}_rvloss_free"
 
@@ -232,9 +280,12 @@ class Refine(Command):
         k = self.options["flow_key"]
         for i, key in enumerate(keys):
             g = f[key]
+            p.has_input += k in g
             if i + 1 == len(keys) or k not in g:
                 p.not_applicable += 1
-            elif all(o in g for o in self.outputs) and not self.options.get("overwrite"):
+            elif all(has_output(g, o) for o in self.output_names()) and not self.options.get(
+                "overwrite"
+            ):
                 p.done += 1
             else:
                 p.keys.append(key)
@@ -248,6 +299,8 @@ class Refine(Command):
             "voting_step": o.get("voting_step", 0.01),
             "k": o.get("k", 10),
             "cluster_key": o.get("cluster_key", "cluster"),
+            "selection": o.get("selection", "votes"),
+            "rigid_model": o.get("rigid_model", "translation"),
             **cluster_params(o),
         }
 
@@ -271,6 +324,8 @@ class Refine(Command):
                 a["c0"],
                 voting_step=o.get("voting_step", 0.01),
                 k=o.get("k", 10),
+                selection=o.get("selection", "votes"),
+                rigid_model=o.get("rigid_model", "translation"),
                 num_threads=_threads(o),
             )
             rigid[ng0] = np.asarray(r) + a["ego_flow"][ng0]
@@ -278,7 +333,7 @@ class Refine(Command):
         # Ground points keep the stored flow (OpenSceneFlow stores the ego-motion flow there).
         rigid[~ng0] = a["flow"][~ng0]
         free[~ng0] = a["flow"][~ng0]
-        name_r, name_f = self.outputs
+        name_r, name_f = self.output_names()
         return {name_r: rigid.astype(np.float32), name_f: free.astype(np.float32)}, None
 
 
@@ -336,17 +391,33 @@ class Evaluate(Command):
         k = self.options["flow_key"]
         return [k, f"{k}_rvloss_rigid", f"{k}_rvloss_free"]
 
-    def plan(self, f) -> Plan:
+    def plan(self, f, wanted: set[str] | None = None) -> Plan:
+        """Frames to evaluate; ``wanted``: only these frame keys (``--index``), each one that
+        cannot be evaluated listed in ``missing`` with the reason."""
         p = Plan()
         keys = frame_keys(f)
         name = self.options["flow_key"]
         for i, key in enumerate(keys):
+            if wanted is not None and key not in wanted:
+                continue
             # Frames without the prediction are not evaluated (a prediction written only for
             # the frames of an evaluation index, as OpenSceneFlow's save.py can).
-            if i + 1 == len(keys) or "flow" not in f[key] or name not in f[key]:
-                p.not_applicable += 1
-            else:
+            why = None
+            if i + 1 == len(keys):
+                why = "the last frame of the scene (no following frame)"
+            elif "flow" not in f[key]:
+                why = "no ground truth 'flow'"
+            elif name not in f[key]:
+                why = f"no {name!r}"
+            if why is None:
                 p.keys.append(key)
+            elif wanted is not None:
+                p.missing.append((key, why))
+            else:
+                p.not_applicable += 1
+        if wanted is not None:
+            have = set(keys)
+            p.missing += [(k, "no such frame in the file") for k in sorted(wanted - have, key=int)]
         return p
 
     def frame(self, f, keys, i):

@@ -61,23 +61,39 @@ def frame_keys(f) -> list[str]:
     """Frame groups of an open scene file, in timestamp order (groups whose names are not
     integers are not frames and are left out)."""
     keys = []
-    for k, v in f.items():
-        if not hasattr(v, "keys"):
-            continue
+    for k in f.keys():
         try:
-            keys.append((int(k), k))
+            stamp = int(k)
         except ValueError:
             continue
+        v = f.get(k)  # None for a dangling link
+        if v is not None and hasattr(v, "keys"):
+            keys.append((stamp, k))
     return [k for _, k in sorted(keys)]
 
 
 def _dataset(group, name: str, frame: str):
-    if name not in group:
+    link = group.get(name, getlink=True)
+    if link is None:
         raise FrameError(f"dataset {name!r} is missing", frame)
-    d = group[name]
+    try:
+        d = group[name]
+    except (KeyError, OSError) as e:  # a dangling soft link, a missing external file
+        raise FrameError(
+            f"dataset {name!r} cannot be opened ({type(link).__name__}: {e})", frame
+        ) from e
     if not hasattr(d, "shape"):
         raise FrameError(f"{name!r} is not a dataset", frame)
     return d
+
+
+def _read(d, name: str, frame: str, sel=()):
+    """``d[sel]`` with h5py's read errors (a missing external raw data file, ...) as a
+    FrameError naming the dataset."""
+    try:
+        return d[sel]
+    except (KeyError, OSError) as e:
+        raise FrameError(f"dataset {name!r} cannot be read: {e}", frame) from e
 
 
 def _finite(a: np.ndarray, name: str, frame: str) -> np.ndarray:
@@ -99,7 +115,7 @@ def read_points(group, name: str, frame: str, rows: int | None = None) -> np.nda
         raise FrameError(f"dataset {name!r} has dtype {d.dtype}, expected float", frame)
     if rows is not None and d.shape[0] != rows:
         raise FrameError(f"dataset {name!r} has {d.shape[0]} rows, 'lidar' has {rows}", frame)
-    a = d[:, :3] if d.shape[1] > 3 else d[()]
+    a = _read(d, name, frame, np.s_[:, :3]) if d.shape[1] > 3 else _read(d, name, frame)
     return _finite(np.ascontiguousarray(a), name, frame)
 
 
@@ -108,7 +124,7 @@ def read_mask(group, name: str, frame: str, rows: int) -> np.ndarray:
     d = _dataset(group, name, frame)
     if d.shape not in ((rows,), (rows, 1)):
         raise FrameError(f"dataset {name!r} has shape {d.shape}, expected ({rows},)", frame)
-    a = d[()].reshape(rows)
+    a = _read(d, name, frame).reshape(rows)
     if a.dtype == bool:
         return a
     if a.dtype.kind not in "iu" or (a.size and (a.min() < 0 or a.max() > 1)):
@@ -123,7 +139,10 @@ def read_labels(group, name: str, frame: str, rows: int) -> np.ndarray:
         raise FrameError(f"dataset {name!r} has shape {d.shape}, expected ({rows},)", frame)
     if d.dtype.kind not in "iu":
         raise FrameError(f"dataset {name!r} has dtype {d.dtype}, expected integers", frame)
-    return d[()].reshape(rows).astype(np.int64)
+    a = _read(d, name, frame).reshape(rows)
+    if a.dtype == np.uint64 and a.size and a.max() > np.iinfo(np.int64).max:
+        raise FrameError(f"dataset {name!r} has values beyond the int64 range", frame)
+    return a.astype(np.int64)
 
 
 def read_pose(group, frame: str, name: str = "pose") -> np.ndarray:
@@ -131,7 +150,7 @@ def read_pose(group, frame: str, name: str = "pose") -> np.ndarray:
     d = _dataset(group, name, frame)
     if d.shape != (4, 4):
         raise FrameError(f"dataset {name!r} has shape {d.shape}, expected (4, 4)", frame)
-    m = _finite(d[()].astype(np.float64), name, frame)
+    m = _finite(_read(d, name, frame).astype(np.float64), name, frame)
     r = m[:3, :3]
     if (
         np.abs(m[3] - (0, 0, 0, 1)).max() > 1e-6
@@ -181,3 +200,62 @@ def compensation(frame: Frame, following: Frame) -> tuple[np.ndarray, np.ndarray
     t = ego_motion(frame.pose, following.pose)
     p = frame.lidar.astype(np.float64)
     return t, transform(p, t) - p
+
+
+class _IndexUnpickler:
+    """Unpickles an index with no globals but numpy's integer scalars (pickles can run code:
+    an index is data, so anything else is refused)."""
+
+    allowed = {
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy", "dtype"),
+    }
+
+    @classmethod
+    def load(cls, f):
+        import pickle
+
+        class U(pickle.Unpickler):
+            def find_class(self, module, name):
+                if (module, name) in cls.allowed:
+                    return super().find_class(module, name)
+                raise pickle.UnpicklingError(f"{module}.{name} is not allowed in an index")
+
+        return U(f).load()
+
+
+def read_index(path: str | os.PathLike) -> list[tuple[str, str]]:
+    """OpenSceneFlow's frame index (``index_total.pkl``, ``index_eval.pkl``, their
+    ``assets/docs/index_eval_v2.pkl``): a pickled list of ``(scene_id, timestamp)`` pairs
+    (lists or tuples; timestamps as integers, numpy integers or digit strings). Returns the
+    pairs as ``(scene_id, frame key)`` in the file's order, each once. Raises ValueError
+    naming ``--index`` for anything else."""
+    import pickle
+
+    try:
+        with open(path, "rb") as f:
+            data = _IndexUnpickler.load(f)
+    except OSError as e:
+        raise ValueError(f"--index: cannot read {path}: {os.strerror(e.errno)}") from e
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError) as e:
+        raise ValueError(f"--index: {path} is not an index pickle: {e}") from e
+    if not isinstance(data, (list, tuple)):
+        raise ValueError(
+            f"--index: {path} holds a {type(data).__name__}, expected a list of "
+            "(scene_id, timestamp) pairs"
+        )
+    out: dict[tuple[str, str], None] = {}
+    for i, item in enumerate(data):
+        ok = isinstance(item, (list, tuple)) and len(item) == 2 and isinstance(item[0], str)
+        ts = item[1] if ok else None
+        if isinstance(ts, str) and ts.isdigit():
+            key = str(int(ts))
+        elif isinstance(ts, (int, np.integer)) and not isinstance(ts, bool) and ts >= 0:
+            key = str(int(ts))
+        else:
+            raise ValueError(
+                f"--index: entry {i} of {path} is {item!r}, expected (scene_id, timestamp)"
+            )
+        out[(item[0], key)] = None
+    return list(out)

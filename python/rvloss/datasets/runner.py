@@ -52,21 +52,25 @@ def scene_events(command: str, options: dict, task: Task):
     try:
         for key, err, payload in cmd.process_scene(task.path, task.keys):
             yield ("frame", task.path, key, err, payload)
-    except (KeyboardInterrupt, SystemExit):
-        raise
-    except BaseException as e:  # noqa: BLE001 - any failure of one scene is reported
+    except Exception as e:  # noqa: BLE001 - any failure of one scene is reported
         yield ("scene", task.path, _scene_error(e))
         return
     yield ("scene", task.path, None)
 
 
 def execute(command: str, options: dict, task: Task, on_frame: FrameEvent) -> SceneOutcome:
-    """scene_events() with the frame events passed to ``on_frame``."""
-    for ev in scene_events(command, options, task):
-        if ev[0] == "frame":
-            on_frame(*ev[1:])
-        else:
-            return SceneOutcome(ev[1], ev[2])
+    """scene_events() with the frame events passed to ``on_frame``; an exception of
+    ``on_frame`` (the main process is gone: a broken pipe) closes the scene's generator, which
+    drops its temporary copy, and propagates."""
+    events = scene_events(command, options, task)
+    try:
+        for ev in events:
+            if ev[0] == "frame":
+                on_frame(*ev[1:])
+            else:
+                return SceneOutcome(ev[1], ev[2])
+    finally:
+        events.close()
     raise AssertionError("unreachable")
 
 
@@ -108,7 +112,7 @@ def _worker_main(conn, command: str, options: dict) -> None:
 
             out = execute(command, options, task, on_frame)
             conn.send(("scene", out.path, out.error))
-    except (_Terminate, EOFError, BrokenPipeError, KeyboardInterrupt):
+    except (_Terminate, EOFError, OSError, KeyboardInterrupt):  # OSError: a broken pipe
         return
 
 
@@ -216,6 +220,21 @@ def _ray_scene(command: str, options: dict, path: str, keys: list[str]):
     yield from scene_events(command, options, Task(path, keys))
 
 
+def check_ray_cpus(ray, cpus_per_task: int) -> None:
+    """Fails fast where no node of the cluster can ever give a task ``cpus_per_task`` CPUs
+    (Ray would wait for them forever)."""
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    per_node = [float(n.get("Resources", {}).get("CPU", 0)) for n in nodes]
+    largest = max(per_node, default=0.0)
+    if cpus_per_task > largest:
+        total = sum(per_node)
+        raise RuntimeError(
+            f"--threads {cpus_per_task}: each Ray task asks for {cpus_per_task} CPUs, but the "
+            f"largest node of the cluster offers {largest:g} ({len(nodes)} nodes, {total:g} "
+            f"CPUs in all); give --threads {max(1, int(largest))} or less"
+        )
+
+
 def run_ray(
     command,
     options,
@@ -238,6 +257,7 @@ def run_ray(
         kw: dict = {
             "include_dashboard": False,
             "logging_level": logging.WARNING if quiet else logging.INFO,
+            "log_to_driver": not quiet,
         }
         try:
             if address:
@@ -250,6 +270,12 @@ def run_ray(
                 f"--ray: cannot start or reach {where}: {type(e).__name__}: {e}".splitlines()[0]
             ) from e
         started = True
+    try:
+        check_ray_cpus(ray, cpus_per_task)
+    except RuntimeError:
+        if started:
+            ray.shutdown()
+        raise
     res = RunResult()
     remote = ray.remote(num_cpus=cpus_per_task)(_ray_scene)
     pending = {remote.remote(command, options, t.path, t.keys): t for t in tasks}
