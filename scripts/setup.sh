@@ -87,9 +87,15 @@ fi
 
 # --- whole-dataset tools (docs/datasets.md): Ray, for `rvloss ... --ray` and its tests
 # (python/tests/test_datasets_ray.py run it on a local Ray cluster); h5py is Debian's above.
-if ! "$vpy" -c "import ray" 2>/dev/null; then
-  echo "setup: installing ray into $venv"
-  pip_install "ray>=2.10"
+# The versions the tests were run with: 2.44.1 (before token authentication) to 2.61.0 (token
+# authentication on by default); a Ray outside the range is replaced.
+ray_range=">=2.44,<2.62"
+if ! "$vpy" -c "
+import sys, ray
+v = tuple(int(x) for x in ray.__version__.split('.')[:2])
+sys.exit(not ((2, 44) <= v < (2, 62)))" 2>/dev/null; then
+  echo "setup: installing ray$ray_range into $venv"
+  pip_install "ray$ray_range"
 fi
 "$vpy" -c "import ray" 2>/dev/null || {
   echo "setup: FAILED, ray cannot be imported in $venv" >&2

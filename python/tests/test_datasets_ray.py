@@ -1,12 +1,15 @@
 """``--ray``: the dataset tools as Ray tasks, one per scene, on a local Ray cluster of 2 CPUs
 started once for this file (``ray start --head --block``, stopped at the end by ending that
-process, so that no other Ray on the machine is touched). Outputs must be byte-identical to a
-serial run."""
+process, so that no other Ray on the machine is touched). The cluster is secured as Ray's
+token authentication (on by default since Ray 2.5x) secures a cluster: a token made for it,
+given to the head and to every client in ``RAY_AUTH_TOKEN`` (older Ray ignores it). Outputs
+must be byte-identical to a serial run."""
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -47,15 +50,22 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def ray_address():
     pytest.importorskip("ray", reason="Ray is not installed (scripts/setup.sh installs it)")
-    exe = Path(sys.executable).parent / "ray"
-    assert exe.exists(), f"{exe} not found"
+    exe = Path(sys.executable).parent / "ray"  # Ray's console script, or the same entry point
+    ray_cli = (
+        [str(exe)]
+        if exe.exists()
+        else [sys.executable, "-c", "import sys; from ray.scripts.scripts import main; main()"]
+    )
     port = _free_port()
     temp = tempfile.mkdtemp(prefix="rvr", dir="/tmp")  # short: Ray's socket paths
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")}
+    os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)  # the clients (subprocesses) too
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     env.pop("RAY_ADDRESS", None)
     proc = subprocess.Popen(
         [
-            str(exe),
+            *ray_cli,
             "start",
             "--head",
             "--block",
@@ -114,6 +124,11 @@ def ray_address():
         pass
     proc.wait()
     shutil.rmtree(temp, ignore_errors=True)
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 def test_ray_byte_identical_to_serial_and_broken_frame_reported(
@@ -198,3 +213,56 @@ def test_ray_without_address_uses_ray_address(ray_address, base, data, tmp_path)
     clustered = datasets_util.clustered(base, data)
     assert same_bytes(d / "scene_000.h5", clustered / "scene_000.h5")
     assert not same_bytes(d / "scene_001.h5", clustered / "scene_001.h5")  # not in --scenes
+
+
+def test_ray_threads_beyond_the_cluster_fail_fast(ray_address, data, tmp_path):
+    """Each task asks Ray for --threads CPUs: more than any node has fails at once, naming
+    --threads and what the cluster offers (Ray itself would wait forever)."""
+    d = copy(data, tmp_path / "d")
+    t0 = time.monotonic()
+    p = run_cli("cluster", d, "--ray", ray_address, "--threads", "3", check_rc=1, subprocess_=True)
+    assert time.monotonic() - t0 < 120
+    assert "--threads 3: each Ray task asks for 3 CPUs, but the largest node of the" in p.stderr
+    assert "offers 2 (1 nodes, 2 CPUs in all)" in p.stderr
+    for a in scene_files(d):
+        assert same_bytes(a, data / a.name)
+
+
+def test_ray_quiet_prints_only_its_summary(ray_address, data, tmp_path):
+    d = copy(data, tmp_path / "d")
+    p = run_cli(
+        "cluster",
+        d,
+        "--ray",
+        ray_address,
+        "--scenes",
+        "scene_000",
+        "--quiet",
+        subprocess_=True,
+    )
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == ["rvloss cluster: 1 scenes, 6 frames written"], p.stderr
+
+
+def test_ray_local_instance_on_a_fresh_machine(base, data, tmp_path):
+    """``--ray`` without an address and without RAY_ADDRESS starts a local Ray instance of its
+    own: with a home folder that has no Ray token yet (a fresh machine), as Ray's token
+    authentication creates one there for a local instance."""
+    pytest.importorskip("ray", reason="Ray is not installed (scripts/setup.sh installs it)")
+    d = copy(data, tmp_path / "d")
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    env.update(HOME=str(home), RAY_USAGE_STATS_ENABLED="0")
+    p = subprocess.run(
+        datasets_util.rvloss_cmd("cluster", d, "--ray", "--scenes", "scene_000", "--quiet"),
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=env,
+        timeout=300,
+        check=False,
+    )
+    assert p.returncode == 0, p.stderr
+    clustered = datasets_util.clustered(base, data)
+    assert same_bytes(d / "scene_000.h5", clustered / "scene_000.h5")
