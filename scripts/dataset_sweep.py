@@ -168,9 +168,9 @@ def full_trial(src, after_dir, work, command, limit=None, tmpfs=None) -> tuple[s
             bad.append("exit 0 with nothing written")
         if p.returncode == 1 and "WriteError" not in p.stderr:
             bad.append("exit 1 without a write error named: " + p.stderr[-300:])
+        written = sum(1 for k, v in snapshot(d).items() if v != before[k])
         if tmpfs is None:
             bad += resume_check(d, command, after_dir)
-        written = sum(1 for k, v in snapshot(d).items() if v != before[k])
         return f"exit {p.returncode}, {written} scenes written", bad
     finally:
         if tmpfs is not None:

@@ -101,6 +101,7 @@ def _worker_main(conn, command: str, options: dict) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked by the parent
         while True:
             msg = conn.recv()
             if msg is None:
@@ -116,13 +117,19 @@ def _worker_main(conn, command: str, options: dict) -> None:
         return
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
 class _Worker:
     def __init__(self, ctx, command, options):
         self.conn, child = ctx.Pipe(duplex=True)
         # Started with SIGINT ignored (kept across exec): Ctrl-C reaches only this process,
         # which stops the workers in order. (Signal handlers can be set in the main thread only.)
+        # SIGINT and SIGTERM are held back while the worker starts: stopped half-way, the new
+        # process would find its start-up data cut off and print a traceback.
         main = threading.current_thread() is threading.main_thread()
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
         try:
             self.proc = ctx.Process(
                 target=_worker_main, args=(child, command, options), daemon=True
@@ -131,6 +138,7 @@ class _Worker:
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         child.close()
         self.task: Task | None = None
 
@@ -153,7 +161,7 @@ def run_processes(command, options, tasks, on_frame, on_outcome, workers: int) -
     ctx = mp.get_context("spawn")
     res = RunResult()
     queue = deque(tasks)
-    pool = [_Worker(ctx, command, options) for _ in range(min(workers, len(tasks)))]
+    pool: list[_Worker] = []
 
     def finish(w: _Worker, error: str | None):
         out = SceneOutcome(w.task.path, error)
@@ -162,6 +170,8 @@ def run_processes(command, options, tasks, on_frame, on_outcome, workers: int) -
         on_outcome(out)
 
     try:
+        while len(pool) < min(workers, len(tasks)):
+            pool.append(_Worker(ctx, command, options))
         while True:
             for w in pool:
                 if w.task is None and queue:
