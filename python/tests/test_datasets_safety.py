@@ -519,7 +519,7 @@ def test_eval_index_refuses_code_and_bad_layouts(reference, tmp_path):
 def test_refine_selection_rigid_model_and_step(clustered, tmp_path):
     d = copy(clustered, tmp_path / "d")
     d2 = copy(clustered, tmp_path / "d2")
-    opts = ("--selection", "consistency", "--rigid-model", "se2")
+    opts = ("--selection", "consistency", "--rigid-model", "se2", "--scenes", "scene_000")
     run_cli("refine", d, "--flow-key", FLOW, "--quiet", "--voting-step", "0.02", *opts)
     run_cli("refine", d2, "--flow-key", FLOW, "--quiet", "--step", "0.02", *opts)
     path = scene_files(d)[0]
@@ -544,5 +544,5 @@ def test_refine_selection_rigid_model_and_step(clustered, tmp_path):
         prov = json.loads(f[keys[1]][RIGID].attrs["rvloss"])
         assert prov["selection"] == "consistency" and prov["rigid_model"] == "se2"
     plain = copy(clustered, tmp_path / "plain")
-    run_cli("refine", plain, "--flow-key", FLOW, "--quiet", "--voting-step", "0.02")
+    run_cli("refine", plain, "--flow-key", FLOW, "--quiet", "--step", "0.02", *opts[-2:])
     assert not same_bytes(path, plain / path.name)
