@@ -7,6 +7,7 @@ set(RVLOSS_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH
 # the top. test_forwarding_headers.cpp includes every deprecated header at an old path.
 add_executable(rvloss_tests
   test_main.cpp
+  test_options_schema.cpp
   test_compute.cpp
   test_forwarding_headers.cpp
   test_refine.cpp

@@ -48,7 +48,9 @@ inline RigidModel rigid_model_from_string(const std::string& name) {
   detail::fail("rigid_model", "must be translation or se2, got '", name, "'");
 }
 
-/// Settings of the runoff vote and the loss. Defaults are the paper's.
+/// Settings of the runoff vote and the loss. Defaults are the paper's. Schema<Options>
+/// (options_schema.hpp) lists every field with its allowed values and doc: a new field needs a
+/// row there, which gives it to every face (checks, Python keywords, command lines).
 struct Options {
   double voting_step = 0.01;                         ///< bin size delta in metres (> 0)
   int k = 10;                                        ///< stage-1 candidates per cluster (>= 1)
