@@ -149,6 +149,7 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
                 "rvloss::compute: P0, P1 and F0 must have the same scalar type (a Workspace's)");
   Result<Scalar>& r = s.result;
   r.loss = 0;
+  r.terms = {};
   r.timings = {};
   Timings& t = r.timings;
   const StageTimer whole(t.total);
@@ -182,16 +183,23 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     s.tree1.clear();
   }
   double loss = 0;
+  DirectionTerms terms;
   {
     const StageTimer timer(t.loss);
-    loss = direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad);
+    loss =
+        direction_loss(F0, r.rigid0, r.free0, opt.rigid_weight, opt.free_weight, &s.grad, &terms);
+    r.terms.rigid0 = terms.rigid;
+    r.terms.free0 = terms.free;
   }
 
   if (bidirectional) {
     runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff,
            opt);
     const StageTimer timer(t.loss);
-    loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1);
+    loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1,
+                           &terms);
+    r.terms.rigid1 = terms.rigid;
+    r.terms.free1 = terms.free;
     scatter_backward_gradient(s);
   }
   r.loss = static_cast<Scalar>(loss);
@@ -212,6 +220,38 @@ Result<traits::scalar_t<CloudP0>> compute(const CloudP0& P0, const CloudP1& P1, 
   detail::ComputeStorage<traits::scalar_t<CloudP0>> s;
   detail::compute_into(s, false, P0, P1, F0, c0, c1, opt, policy);
   return std::move(s.result);
+}
+
+/// Gradient of the weighted sum of the loss terms, g.rigid0 rigid0 + g.free0 free0 +
+/// g.rigid1 rigid1 + g.free1 free1 (LossTerms), with respect to the flow `F0` (#P0 by 3) that
+/// gave the pseudo labels `rigid0`, `free0` (#P0 by 3) and, for the backward terms, `flow1`,
+/// `rigid1`, `free1` (#P1 by 3) with `nn` (#P1): the backward flow F1 = -F0[nn] sends its
+/// gradient to the rows nn with a minus sign, in j order. Labels are held fixed; a zero weight
+/// leaves its term out. `rigid1`..`nn` may be empty when g.rigid1 = g.free1 = 0. Returns #P0 by
+/// 3 in double: with every weight the loss's (w_r, w_f, w_r, w_f) it equals Result::grad in
+/// double. Throws rvloss::invalid_argument naming a cloud of the wrong size.
+template <class CloudF0, class CloudL0, class CloudF1, class CloudL1>
+Eigen::MatrixX3d terms_gradient(const CloudF0& F0, const CloudL0& rigid0, const CloudL0& free0,
+                                const CloudF1& flow1, const CloudL1& rigid1, const CloudL1& free1,
+                                const Eigen::Ref<const Eigen::VectorXi>& nn, const LossTerms& g) {
+  const Eigen::Index L0 = traits::size(F0), L1 = traits::size(flow1);
+  detail::require(traits::size(rigid0) == L0, "rigid0", "has ", traits::size(rigid0),
+                  " rows but F0 has ", L0);
+  detail::require(traits::size(free0) == L0, "free0", "has ", traits::size(free0),
+                  " rows but F0 has ", L0);
+  Eigen::MatrixX3d grad;
+  direction_terms_gradient(F0, rigid0, free0, g.rigid0, g.free0, grad);
+  if (g.rigid1 == 0 && g.free1 == 0) return grad;
+  detail::require(traits::size(rigid1) == L1, "rigid1", "has ", traits::size(rigid1),
+                  " rows but flow1 has ", L1);
+  detail::require(traits::size(free1) == L1, "free1", "has ", traits::size(free1),
+                  " rows but flow1 has ", L1);
+  detail::require(nn.size() == L1, "nn", "has ", nn.size(), " entries but flow1 has ", L1, " rows");
+  for (Eigen::Index j = 0; j < L1; ++j)
+    detail::require(nn[j] >= 0 && nn[j] < L0, "nn", "entry ", j, " is ", nn[j],
+                    ", not a row of F0 (", L0, " rows)");
+  direction_terms_gradient(flow1, rigid1, free1, g.rigid1, g.free1, grad, nn.data(), -1.0);
+  return grad;
 }
 
 }  // namespace rvloss

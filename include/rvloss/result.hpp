@@ -26,10 +26,26 @@ struct Timings {
                                ///< backward)
 };
 
-/// Loss, gradient and pseudo labels. Shapes: L0 = #P0, L1 = #P1; metres.
+/// The unweighted terms of the loss, metres: means over the rows of each direction (forward:
+/// L0 rows of P0, backward: L1 rows of P1), each summed pairwise in index order
+/// (vote/loss.hpp, detail::BlockedSum):
+///   rigid0 = mean_i |T0''_i - F0_i|    free0 = mean_i |F0''_i - F0_i|
+///   rigid1 = mean_j |T1''_j - F1_j|    free1 = mean_j |F1''_j - F1_j|  (0 when not
+///   bidirectional)
+/// loss = w_r (rigid0 + rigid1) + w_f (free0 + free1) up to rounding (the loss is summed point by
+/// point). The same struct holds the weights of terms_gradient().
+struct LossTerms {
+  double rigid0 = 0;
+  double free0 = 0;
+  double rigid1 = 0;
+  double free1 = 0;
+};
+
+/// Loss, its terms, gradient and pseudo labels. Shapes: L0 = #P0, L1 = #P1; metres.
 template <class Scalar>
 struct Result {
   Scalar loss = 0;        ///< loss0 + loss1 (loss0 alone when not bidirectional)
+  LossTerms terms;        ///< the unweighted terms of the loss, in double
   Points<Scalar> grad;    ///< dloss/dF0, L0 by 3
   Points<Scalar> rigid0;  ///< T0'', L0 by 3 (z = 0)
   Points<Scalar> free0;   ///< F0'', L0 by 3
