@@ -137,7 +137,12 @@ double direction_loss(const CloudF& F, const Points<Scalar>& T, const Points<Sca
       grad->row(i) = inv_n * g.transpose();
     }
   }
-  if (terms) *terms = {rigid.total() * inv_n, free.total() * inv_n};
+  if (terms && n > 0) {
+    const auto count = static_cast<double>(n);  // a division, as numpy's mean
+    *terms = {rigid.total() / count, free.total() / count};
+  } else if (terms) {
+    *terms = {};
+  }
   return sum * inv_n;
 }
 
