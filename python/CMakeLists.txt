@@ -16,7 +16,8 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/clustering.cpp
   src/metrics.cpp
   src/errors.cpp
-  src/common.cpp)
+  src/common.cpp
+  src/options.cpp)
 target_link_libraries(_core PRIVATE rvloss::rvloss)
 # nanobind's headers are not ours: no project warnings from them.
 get_target_property(nanobind_includes nanobind-static INTERFACE_INCLUDE_DIRECTORIES)

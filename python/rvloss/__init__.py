@@ -7,23 +7,41 @@ place when C- or F-contiguous; labels are 1-D integer arrays, negative = unclust
 - :func:`compute`: the loss, its gradient and the pseudo labels of both directions
 - :func:`refine`: the runoff vote as offline refinement of a predicted flow
 - :class:`Workspace`: ``compute``/``refine`` keeping their trees and buffers across calls
+- :func:`terms_gradient`: the core's gradient of weighted loss terms of a :class:`Result`
+- :func:`options_schema`, :func:`check_options`: the options as the C++ core declares them
+  (names, types, defaults, ranges, docs) and their checks
 - :func:`hdbscan`, :class:`HDBSCAN`, :func:`dbscan`: clustering
 - :mod:`rvloss.metrics`: the AV2 scene flow metrics
 """
 
 from . import metrics
-from ._core import Result, Workspace, compute, dbscan, hdbscan, refine
+from ._core import (
+    RefineResult,
+    Result,
+    Workspace,
+    check_options,
+    compute,
+    dbscan,
+    hdbscan,
+    options_schema,
+    refine,
+    terms_gradient,
+)
 from .clustering import HDBSCAN
 
 __version__ = "0.1.0"
 
 __all__ = [
     "HDBSCAN",
+    "RefineResult",
     "Result",
     "Workspace",
+    "check_options",
     "compute",
     "dbscan",
     "hdbscan",
     "metrics",
+    "options_schema",
     "refine",
+    "terms_gradient",
 ]

@@ -8,11 +8,17 @@ differentiation, the paper's stop-gradient::
     rigid1 = mean_j |T1''_j - F1_j|     free1 = mean_j |F1''_j - F1_j|          (pc1, L1 rows)
 
 with the backward flow ``F1 = -F0[nn]``, ``nn_j = argmin_i |pc1_j - (pc0_i + F0_i)|``. The
-loss's value and gradient are the core's (``Result.loss``, ``Result.grad``); the terms are
-computed from the pseudo labels in float64, and where a term is used on its own its gradient is
-formed in torch with the core's float64 operations in the core's order. Either way the gradient
-with respect to ``F0`` is the core's, with ``u(0) = 0``: 0 where a residual is exactly 0, never
-NaN.
+loss, its terms and their gradients are the core's (``Result.loss``, ``Result.terms``,
+``Result.grad`` and, where a term is used on its own, :func:`rvloss.terms_gradient`): this
+module only wraps them. (:func:`pseudo_label_loss`, which has no vote, forms its terms in torch
+on the labels' device with the core's float64 operations.) The gradient with respect to ``F0`` has ``u(0) = 0``: 0 where a residual
+is exactly 0, never NaN. It is not differentiable itself: a backward pass with
+``create_graph=True`` raises RuntimeError.
+
+Options are the core's (:func:`rvloss.options_schema`): the same names, defaults and checks as
+:func:`rvloss.compute`. Messages name the arguments as the core does: ``P0``, ``P1``, ``F0``,
+``c0``, ``c1`` for ``pc0``, ``pc1``, ``est_flow``, ``labels0``, ``labels1`` (``P0[2]`` in a
+batch); the exceptions carry the name in their ``argument`` attribute.
 
 - :func:`rvloss`: one sample (tensors) or a batch (lists of tensors of different sizes, as
   OpenSceneFlow passes them; the batch loss is the mean of the samples', which are voted in
@@ -27,10 +33,10 @@ and the gradient are on the tensors' own device.
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
 import os
-import re
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
@@ -38,7 +44,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.autograd.function import once_differentiable
 
 from . import _core
 
@@ -49,7 +54,8 @@ _CLOUD_DTYPES = (torch.float32, torch.float64)
 # back in its own dtype.
 _HALF_DTYPES = (torch.float16, torch.bfloat16)
 _INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
-_CORE_NAME_RE = re.compile(r"\b(p0|p1|f0|c0|c1)\b")
+#: The names messages give the arguments of one sample (the core's).
+_NAMES = ("P0", "P1", "F0", "c0", "c1")
 
 # Test hook: when True, CPU tensors take the path of tensors on other devices (copied to the
 # host for the vote, pseudo labels copied back), so that path is exercised without a GPU.
@@ -83,69 +89,51 @@ def _real(name: str, v: Any, positive: bool) -> float:
     return v
 
 
-def _integer(name: str, v: Any, low: int) -> int:
-    if type(v) is not int and (
-        isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral)
-    ):
-        raise TypeError(f"{name}: expected an int, got {type(v).__name__}")
-    if v < low:
-        raise ValueError(f"{name}: must be >= {low}, got {v}")
-    return int(v)
-
-
-def _choice(name: str, v: Any, choices: tuple) -> str:
-    if not isinstance(v, str):
-        raise TypeError(f"{name}: expected one of {', '.join(choices)}, got {type(v).__name__}")
-    if v not in choices:
-        raise ValueError(f"{name}: expected one of {', '.join(choices)}, got {v!r}")
-    return v
-
+#: The options of :func:`rvloss` and :class:`RVLoss` as the core declares them
+#: (:func:`rvloss.options_schema`): one dict per option.
+SCHEMA = _core.options_schema()
 
 #: The options of :func:`rvloss` and their defaults (those of :func:`rvloss.compute`).
-DEFAULTS = {
-    "voting_step": 0.01,
-    "k": 10,
-    "selection": "votes",
-    "rigid_model": "translation",
-    "yaw_step": 0.005,
-    "se2_gate": 0.5,
-    "se2_iterations": 10,
-    "bidirectional": True,
-    "rigid_weight": 1.0,
-    "free_weight": 1.0,
-    "num_threads": 0,
-}
+DEFAULTS = {o["name"]: o["default"] for o in SCHEMA}
 
 
-def _check_options(
-    voting_step,
-    k,
-    bidirectional,
-    rigid_weight,
-    free_weight,
-    num_threads,
-    selection="votes",
-    rigid_model="translation",
-    yaw_step=0.005,
-    se2_gate=0.5,
-    se2_iterations=10,
-) -> dict:
-    """The options as a dict of plain Python values; TypeError/ValueError naming a bad one."""
-    if not isinstance(bidirectional, (bool, np.bool_)):
-        raise TypeError(f"bidirectional: expected a bool, got {type(bidirectional).__name__}")
-    return {
-        "voting_step": _real("voting_step", voting_step, True),
-        "k": _integer("k", k, 1),
-        "selection": _choice("selection", selection, ("votes", "consistency")),
-        "rigid_model": _choice("rigid_model", rigid_model, ("translation", "se2")),
-        "yaw_step": _real("yaw_step", yaw_step, True),
-        "se2_gate": _real("se2_gate", se2_gate, True),
-        "se2_iterations": _integer("se2_iterations", se2_iterations, 1),
-        "bidirectional": bool(bidirectional),
-        "rigid_weight": _real("rigid_weight", rigid_weight, False),
-        "free_weight": _real("free_weight", free_weight, False),
-        "num_threads": _integer("num_threads", num_threads, 0),
-    }
+def _check_options(**options) -> dict:
+    """Every option as a dict of plain Python values, the defaults with `options` applied;
+    TypeError/ValueError naming a bad one (the core's checks, :func:`rvloss.check_options`)."""
+    return _core.check_options(**options)
+
+
+def _options(function: str, options: dict) -> dict:
+    for name in options:
+        if name not in DEFAULTS:
+            raise TypeError(f"{function}() got an unexpected keyword argument {name!r}")
+    return _core.check_options(**options)
+
+
+def _with_options(fn, doc_marker: str = "%(options)s"):
+    """`fn` (whose options are ``**options``) with the schema's keyword options in its
+    signature and docstring."""
+    sig = inspect.signature(fn)
+    params = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    types = {"float": float, "int": int, "bool": bool}
+    for o in SCHEMA:
+        ann = types.get(o["type"], str)
+        params.append(
+            inspect.Parameter(
+                o["name"], inspect.Parameter.KEYWORD_ONLY, default=o["default"], annotation=ann
+            )
+        )
+    fn.__signature__ = sig.replace(parameters=params)
+    lines = []
+    for o in SCHEMA:
+        kind = o["type"] if o["choices"] is None else "{" + ", ".join(map(repr, o["choices"])) + "}"
+        lines.append(f"    {o['name']} : {kind}, default {o['default']!r}")
+        numeric = o["type"] in ("float", "int") and not o["none_is_unset"]
+        req = o["requirement"]
+        lines.append(f"        {o['doc']}" + (f" {req[0].upper()}{req[1:]}." if numeric else ""))
+    if fn.__doc__:
+        fn.__doc__ = fn.__doc__.replace(doc_marker, "\n".join(lines).strip())
+    return fn
 
 
 # ---------------------------------------------------------------------------------- inputs
@@ -161,6 +149,8 @@ class _Sample:
         for a, name in zip(args, names):
             if not isinstance(a, Tensor):
                 raise TypeError(f"{name}: expected a torch.Tensor, got {type(a).__name__}")
+            if a.is_meta:
+                raise TypeError(f"{name}: is a tensor on the meta device, which has no data")
         n_pc0, n_pc1, n_flow, n_l0, n_l1 = names
         for a, name in ((pc0, n_pc0), (pc1, n_pc1), (flow, n_flow)):
             if a.dim() != 2 or a.shape[1] != 3:
@@ -209,39 +199,53 @@ class _Sample:
         )
         if f0.dtype != p0.dtype:
             f0 = f0.to(p0.dtype)
+        fn = _core.compute if workspace is None else workspace.compute
         try:
-            fn = _core.compute if workspace is None else workspace.compute
             r = fn(p0, p1, f0, c0, c1, **dict(opts, num_threads=num_threads))
         except (ValueError, TypeError) as e:
-            names = dict(zip(("p0", "p1", "f0", "c0", "c1"), self.names))
-            raise type(e)(_CORE_NAME_RE.sub(lambda m: names[m.group(1)], str(e))) from None
+            raise self._named(e) from None
 
         def dev(a):
             t = torch.from_numpy(a)
             return t.to(device, copy=True) if copy else t
 
-        # On the host in numpy: single-threaded loops, no torch thread pool woken up per term.
-        f = f0.numpy()
-        terms = [_mean_norm_np(f, r.rigid0), _mean_norm_np(f, r.free0)]
+        t = r.terms
+        terms = [t["rigid0"], t["free0"]]
         if opts["bidirectional"]:
-            terms += [_mean_norm_np(r.flow1, r.rigid1), _mean_norm_np(r.flow1, r.free1)]
+            terms += [t["rigid1"], t["free1"]]
             nn = torch.from_numpy(r.nn.astype(np.int64))
             nn = nn.to(device) if copy else nn
             pl = PseudoLabels(dev(r.rigid0), dev(r.free0), dev(r.rigid1), dev(r.free1), nn)
         else:
             pl = PseudoLabels(dev(r.rigid0), dev(r.free0), None, None, None)
-        return _Voted(pl, r.timings, float(r.loss), terms, r.grad)
+        return _Voted(pl, r, f0, terms)
+
+    def _named(self, e: Exception) -> Exception:
+        """The core's error `e` naming this sample's argument (``P0[2]``, or the caller's
+        names) where they differ from the core's; `e` itself otherwise."""
+        arg = getattr(e, "argument", None)
+        if arg not in _NAMES or self.names == _NAMES:
+            return e
+        name = self.names[_NAMES.index(arg)]
+        text = str(e)
+        new = type(e)(name + text[len(arg) :] if text.startswith(arg) else text)
+        new.argument = name
+        return new
 
 
 class _Voted:
-    """What the vote of one sample gives the loss: pseudo labels on the flow's device, the core's
-    timings, loss and gradient (a numpy array), and the unweighted term values."""
+    """What the vote of one sample gives the loss: pseudo labels on the flow's device, the
+    core's result (loss, terms, gradient, timings) and the host flow it was computed from, and
+    the term values in order."""
 
-    __slots__ = ("grad", "loss", "pseudo_labels", "terms", "timings")
+    __slots__ = ("flow", "pseudo_labels", "result", "terms")
 
-    def __init__(self, pseudo_labels, timings, loss, terms, grad):
-        self.pseudo_labels, self.timings, self.loss = pseudo_labels, timings, loss
-        self.terms, self.grad = terms, grad
+    def __init__(self, pseudo_labels, result, flow, terms):
+        self.pseudo_labels, self.result, self.flow, self.terms = pseudo_labels, result, flow, terms
+
+    @property
+    def timings(self):
+        return self.result.timings
 
 
 def _host(t: Tensor, copy: bool) -> Tensor:
@@ -319,16 +323,6 @@ def _mean_norm(a: Tensor, b: Tensor) -> Tensor:
     return s.sqrt_().mean()
 
 
-def _mean_norm_np(a: np.ndarray, b: np.ndarray) -> float:
-    """_mean_norm of (N, 3) numpy arrays, as a float."""
-    s = None
-    for c in range(3):
-        d = np.subtract(a[:, c], b[:, c], dtype=np.float64)
-        np.multiply(d, d, out=d)
-        s = d if s is None else np.add(s, d, out=s)
-    return float(np.sqrt(s, out=s).mean())
-
-
 def _unit_sum(g_r: Tensor | None, d_r: Tensor, g_f: Tensor | None, d_f: Tensor, inv_n: float):
     """inv_n * ((g_r / |d_r|) d_r + (g_f / |d_f|) d_f), each part 0 where its norm is 0 (the
     core's u(0) = 0); float64 like d_r and d_f."""
@@ -388,8 +382,8 @@ class _Terms(torch.autograd.Function):
         return tuple(v.to(pl.rigid0.dtype) for v in values)
 
     @staticmethod
-    @once_differentiable
     def backward(ctx, *grads):
+        _no_double_backward()
         if not ctx.needs_input_grad[0] or all(g is None for g in grads):
             return None, None
         (flow,) = ctx.saved_tensors
@@ -398,38 +392,50 @@ class _Terms(torch.autograd.Function):
         ), None
 
 
+def _no_double_backward():
+    if torch.is_grad_enabled():
+        raise RuntimeError(
+            "rvloss.torch: create_graph=True: the gradient of RVLoss is not differentiable (it "
+            "is the core's, with the pseudo labels held fixed), so a gradient penalty or double "
+            "backward through it would miss its second-order term; take this gradient without "
+            "create_graph"
+        )
+
+
 class _VotedLoss(torch.autograd.Function):
-    """(loss, rigid0, free0[, rigid1, free1]) of a voted sample. The loss's gradient is the
-    core's; the terms' gradients are formed from the pseudo labels only where they are used."""
+    """(loss, rigid0, free0[, rigid1, free1]) of a voted sample: the core's values, the core's
+    gradient of the loss and, where terms are used on their own, the core's gradient of the
+    weighted terms (rvloss.terms_gradient)."""
 
     @staticmethod
     def forward(ctx, flow, voted):
         dtype = voted.pseudo_labels.rigid0.dtype
         ctx.set_materialize_grads(False)
-        ctx.voted = voted
-        ctx.save_for_backward(flow)
-        return _scalars([voted.loss, *voted.terms], flow, dtype)
+        ctx.voted, ctx.flow_dtype = voted, flow.dtype
+        ctx.save_for_backward(flow)  # autograd's check that it is not modified before backward
+        return _scalars([voted.result.loss, *voted.terms], flow, dtype)
 
     @staticmethod
-    @once_differentiable
     def backward(ctx, g_loss, *g_terms):
+        _no_double_backward()
         if not ctx.needs_input_grad[0]:
             return None, None
-        (flow,) = ctx.saved_tensors
+        ctx.saved_tensors  # noqa: B018 (raises if the flow was modified in place)
+        voted = ctx.voted
+        device = voted.pseudo_labels.rigid0.device
         grad = None
         if g_loss is not None:
             # The core's gradient, C-ordered on the host (numpy: no torch thread pool), so that
             # autograd can keep it as est_flow.grad without another copy.
             scale = g_loss.item()
-            g = ctx.voted.grad
+            g = voted.result.grad
             host = np.ascontiguousarray(g) if scale == 1.0 else np.multiply(g, scale, order="C")
-            grad = torch.from_numpy(host).to(flow.device)
+            grad = torch.from_numpy(host).to(device)
         if any(g is not None for g in g_terms):
-            t = _terms_grad(
-                flow, ctx.voted.pseudo_labels, list(g_terms) + [None] * (4 - len(g_terms))
-            )
+            w = dict(zip(_TERMS, (0.0 if g is None else g.item() for g in g_terms)))
+            t = torch.from_numpy(_core.terms_gradient(voted.flow, voted.result, **w)).to(device)
             grad = t if grad is None else grad.to(torch.float64) + t
-        return (None if grad is None else grad.to(flow.dtype)), None
+        return (None if grad is None else grad.to(ctx.flow_dtype)), None
 
 
 def pseudo_label_loss(
@@ -494,18 +500,7 @@ def rvloss(
     est_flow: Tensor | Sequence[Tensor],
     labels0: Tensor | Sequence[Tensor],
     labels1: Tensor | Sequence[Tensor],
-    *,
-    voting_step: float = 0.01,
-    k: int = 10,
-    selection: str = "votes",
-    rigid_model: str = "translation",
-    yaw_step: float = 0.005,
-    se2_gate: float = 0.5,
-    se2_iterations: int = 10,
-    bidirectional: bool = True,
-    rigid_weight: float = 1.0,
-    free_weight: float = 1.0,
-    num_threads: int = 0,
+    **options: Any,
 ) -> tuple[Tensor, dict]:
     """RVLoss of the predicted flow ``est_flow`` of ``pc0`` towards ``pc1``, differentiable in
     ``est_flow``.
@@ -513,22 +508,21 @@ def rvloss(
     Parameters
     ----------
     pc0 : (L0, 3) float32 or float64 tensor, or a list of them (a batch)
-        Source cloud, metres (ego-motion compensated, ground removed). No gradient flows to it.
+        Source cloud ``P0`` in messages, metres (ego-motion compensated, ground removed). No
+        gradient flows to it.
     pc1 : (L1, 3) tensor of pc0's dtype, or a list
-        Target cloud, metres. No gradient flows to it.
+        Target cloud ``P1``, metres. No gradient flows to it.
     est_flow : (L0, 3) tensor of pc0's dtype (float16/bfloat16 is promoted), or a list
-        Predicted flow of pc0, metres.
+        Predicted flow ``F0`` of pc0, metres.
     labels0, labels1 : (L0,) and (L1,) integer tensors, or lists
-        Cluster labels of pc0 and pc1: a label >= 0 names a cluster, a negative label makes the
-        point a cluster of its own (HDBSCAN noise). OpenSceneFlow's labels (0 = noise) are
-        mapped by :func:`rvloss.opensceneflow.to_rvloss_labels`.
-    voting_step, k, bidirectional, rigid_weight, free_weight, num_threads
-        As in :func:`rvloss.compute`: the bin width of the vote (m), the candidates per
-        cluster, whether the backward term is added, the weights of the rigid and free-form
-        terms, and the threads (0 = all cores; a batch shares them among its samples).
-    selection, rigid_model, yaw_step, se2_gate, se2_iterations
-        The opt-in variants of :func:`rvloss.compute` (``'consistency'`` selection, ``'se2'``
-        rigid motion and its settings); the defaults are the paper's.
+        Cluster labels ``c0``, ``c1`` of pc0 and pc1: a label >= 0 names a cluster, a negative
+        label makes the point a cluster of its own (HDBSCAN noise). OpenSceneFlow's labels (0 =
+        noise) are mapped by :func:`rvloss.opensceneflow.to_rvloss_labels`.
+
+    Options (keyword-only; those of :func:`rvloss.compute`, from :func:`rvloss.options_schema`;
+    ``num_threads`` of a batch is shared among its samples):
+
+    %(options)s
 
     All tensors of a sample must be on one device. A batch (lists of equal length B of tensors
     of different sizes) is voted in parallel threads; its loss and terms are the means of the
@@ -546,70 +540,37 @@ def rvloss(
     Raises
     ------
     TypeError
-        A non-tensor, a wrong shape or dtype, clouds of different dtypes; an option of the wrong
-        type. The message starts with the argument's name (``pc0[2]`` in a batch).
+        A non-tensor, a wrong shape or dtype, clouds of different dtypes, a meta tensor; an
+        option of the wrong type or an unknown one. The message starts with the argument's name
+        (``P0``, ..., ``P0[2]`` in a batch; the option's), also in the exception's ``argument``.
     ValueError
         Mismatched rows, tensors on different devices, an empty cloud, NaN or inf, a bad option
         value; the message starts with the argument's name.
+    RuntimeError
+        A backward pass with ``create_graph=True`` (the gradient is not differentiable).
     """
-    opts = _check_options(
-        voting_step,
-        k,
-        bidirectional,
-        rigid_weight,
-        free_weight,
-        num_threads,
-        selection,
-        rigid_model,
-        yaw_step,
-        se2_gate,
-        se2_iterations,
-    )
-    samples, batched = _samples(
-        pc0, pc1, est_flow, labels0, labels1, ("pc0", "pc1", "est_flow", "labels0", "labels1")
-    )
+    opts = _options("rvloss", options)
+    samples, batched = _samples(pc0, pc1, est_flow, labels0, labels1, _NAMES)
     return _run(samples, batched, opts)
+
+
+_with_options(rvloss)
 
 
 class RVLoss(nn.Module):
     """:func:`rvloss` as a module holding its options.
 
-    ``RVLoss(k=10)(pc0, pc1, est_flow, labels0, labels1) -> (loss, aux)``; arguments and
-    results as in :func:`rvloss` (tensors of one sample, or lists of a batch). The module keeps
+    ``RVLoss(k=10)(pc0, pc1, est_flow, labels0, labels1) -> (loss, aux)``; options, arguments
+    and results as in :func:`rvloss` (tensors of one sample, or lists of a batch); ``options``
+    holds every option's value. The module keeps
     one :class:`rvloss.Workspace` per sample of a batch across calls, so that the core reuses its
     trees and vote buffers from one training step to the next (same results as :func:`rvloss`).
     Workspaces are not part of the state (``state_dict``, pickling and copies start afresh).
     """
 
-    def __init__(
-        self,
-        *,
-        voting_step: float = 0.01,
-        k: int = 10,
-        selection: str = "votes",
-        rigid_model: str = "translation",
-        yaw_step: float = 0.005,
-        se2_gate: float = 0.5,
-        se2_iterations: int = 10,
-        bidirectional: bool = True,
-        rigid_weight: float = 1.0,
-        free_weight: float = 1.0,
-        num_threads: int = 0,
-    ):
+    def __init__(self, **options: Any):
         super().__init__()
-        self.options = _check_options(
-            voting_step,
-            k,
-            bidirectional,
-            rigid_weight,
-            free_weight,
-            num_threads,
-            selection,
-            rigid_model,
-            yaw_step,
-            se2_gate,
-            se2_iterations,
-        )
+        self.options = _options("RVLoss", options)
         self._workspaces: list = []
 
     def forward(
@@ -620,9 +581,7 @@ class RVLoss(nn.Module):
         labels0: Tensor | Sequence[Tensor],
         labels1: Tensor | Sequence[Tensor],
     ) -> tuple[Tensor, dict]:
-        samples, batched = _samples(
-            pc0, pc1, est_flow, labels0, labels1, ("pc0", "pc1", "est_flow", "labels0", "labels1")
-        )
+        samples, batched = _samples(pc0, pc1, est_flow, labels0, labels1, _NAMES)
         while len(self._workspaces) < len(samples):
             self._workspaces.append(_core.Workspace())
         return _run(samples, batched, self.options, self._workspaces[: len(samples)])
@@ -634,3 +593,6 @@ class RVLoss(nn.Module):
         state = self.__dict__.copy()
         state["_workspaces"] = []
         return state
+
+
+_with_options(RVLoss.__init__)

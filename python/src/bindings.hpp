@@ -3,6 +3,7 @@
 /// The bind_*() functions of rvloss._core (one per concept) and what compute(), refine() and
 /// Workspace share.
 
+#include <rvloss/cluster/hdbscan_schema.hpp>
 #include <rvloss/compute.hpp>
 #include <rvloss/refine.hpp>
 #include <utility>
@@ -17,14 +18,18 @@ void bind_refine(nb::module_& m);
 void bind_workspace(nb::module_& m);
 void bind_clustering(nb::module_& m);
 void bind_metrics(nb::module_& m);
-
-/// C++ names of compute()'s and refine()'s arguments -> the Python ones.
-inline constexpr Names kComputeNames = {{"P0", "p0"}, {"P1", "p1"}, {"F0", "f0"}};
+void bind_options(nb::module_& m);
 
 /// rvloss.Result: numpy arrays owning the buffers of an rvloss::Result.
 struct PyResult {
   double loss = 0;
   nb::object grad, rigid0, free0, flow1, rigid1, free1, nn;
+  nb::dict terms, timings;
+};
+
+/// rvloss.RefineResult: (rigid, free) numpy arrays and the timings of the call.
+struct PyRefineResult {
+  nb::object rigid, free;
   nb::dict timings;
 };
 
@@ -38,23 +43,35 @@ PyResult wrap(rvloss::Result<S>&& r) {
   out.flow1 = to_numpy(std::move(r.flow1));
   out.rigid1 = to_numpy(std::move(r.rigid1));
   out.free1 = to_numpy(std::move(r.free1));
+  const bool backward = r.nn.size() > 0;
   out.nn = to_numpy(std::move(r.nn));
+  out.terms["rigid0"] = r.terms.rigid0;
+  out.terms["free0"] = r.terms.free0;
+  if (backward) {
+    out.terms["rigid1"] = r.terms.rigid1;
+    out.terms["free1"] = r.terms.free1;
+  }
   out.timings = timings_dict(r.timings);
   return out;
 }
 
-/// (rigid, free) of an rvloss::RefineResult.
+/// An rvloss::RefineResult as rvloss.RefineResult.
 template <class S>
-nb::tuple wrap(rvloss::RefineResult<S>&& r) {
-  return nb::make_tuple(to_numpy(std::move(r.rigid)), to_numpy(std::move(r.free)));
+PyRefineResult wrap(rvloss::RefineResult<S>&& r) {
+  return {to_numpy(std::move(r.rigid)), to_numpy(std::move(r.free)), timings_dict(r.timings)};
 }
 
 /// P0, P1 and F0 imported and checked: (N, 3) float arrays of one dtype (TypeError otherwise).
+/// Messages name the arguments as the core does: P0, P1, F0, c0, c1.
 struct CloudInputs {
   Array p0, p1, f0;
   int bytes = 0;  ///< 4 (float32) or 8 (float64)
 };
 CloudInputs read_clouds(nb::handle p0, nb::handle p1, nb::handle f0);
+
+/// The keyword settings of hdbscan() and HDBSCAN: Schema<HdbscanOptions> with the package's
+/// defaults (HdbscanOptions{}).
+const ParamTable<rvloss::HdbscanOptions>& hdbscan_table();
 
 /// Signature text of array arguments: "p0: numpy.typing.ArrayLike, ...".
 inline std::string args_sig(std::initializer_list<const char*> names) {

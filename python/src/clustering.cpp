@@ -2,6 +2,7 @@
 
 #include <rvloss/cluster/dbscan.hpp>
 #include <rvloss/cluster/hdbscan.hpp>
+#include <rvloss/cluster/hdbscan_schema.hpp>
 
 #include "bindings.hpp"
 
@@ -9,36 +10,8 @@ namespace rvloss::python {
 
 namespace {
 
-const ParamTable<rvloss::HdbscanOptions>& hdbscan_table() {
-  using P = rvloss::HdbscanOptions;
-  using rvloss::ClusterSelection;
-  static const ParamTable<P> table([](auto&& f) {
-    f("min_cluster_size", &P::min_cluster_size,
-      "Smallest group of points that is a cluster; >= 2.");
-    f("min_samples", &P::min_samples,
-      "Neighbourhood size of the core distance; >= 1, None = min_cluster_size (clamped to\n"
-      "    #points - 1).",
-      NoneIsDefault{});
-    f("cluster_selection_epsilon", &P::cluster_selection_epsilon,
-      "Distance (metres) below which clusters are not split; >= 0, 0 = off.");
-    f("alpha", &P::alpha, "Distance scaling of mutual reachability; > 0.");
-    f("cluster_selection_method", &P::cluster_selection_method,
-      "'eom' (excess of mass) or 'leaf' (the condensed tree's leaves).",
-      Choices<ClusterSelection>{{"eom", ClusterSelection::eom}, {"leaf", ClusterSelection::leaf}});
-    f("allow_single_cluster", &P::allow_single_cluster,
-      "Let excess of mass return the whole cloud as one cluster.");
-    f("num_threads", &P::num_threads,
-      "Worker threads, 0 = all cores; the result does not depend on it.");
-  });
-  return table;
-}
-
 rvloss::HdbscanOptions hdbscan_params(const nb::kwargs& kwargs) {
-  PyObject* ms = PyDict_GetItemString(kwargs.ptr(), "min_samples");
-  rvloss::HdbscanOptions p = hdbscan_table().read(kwargs, "hdbscan");
-  if (ms && ms != Py_None && p.min_samples < 1)
-    value_error("min_samples", "must be >= 1 or None, got " + std::to_string(p.min_samples));
-  return p;
+  return hdbscan_table().read(kwargs, "hdbscan");
 }
 
 template <class S>

@@ -43,6 +43,26 @@ std::string rename(std::string text, Names names) {
 Array import_array(nb::handle obj, const char* name) {
   Array a;
   if (nb::try_cast(obj, a, false)) return a;
+  const std::string type = detail::type_of(obj);
+  if (nb::hasattr(obj, "is_meta") && PyObject_IsTrue(nb::getattr(obj, "is_meta").ptr()) == 1)
+    type_error(name, "got a " + type + " on the meta device, which has no data");
+  // numpy arrays DLPack cannot describe: non-native byte order, strides that are no multiple of
+  // the item size (a field of a structured array). Numeric ones are converted once to a native
+  // C-ordered copy; object, string and structured dtypes are refused.
+  if (type == "numpy.ndarray") {
+    const nb::object dtype = nb::getattr(obj, "dtype");
+    const std::string kind = nb::str(nb::getattr(dtype, "kind")).c_str();
+    if (kind != "f" && kind != "i" && kind != "u" && kind != "b" && kind != "c")
+      type_error(name,
+                 "expected a numeric array, got dtype " + std::string(nb::str(dtype).c_str()));
+    const nb::object np = nb::module_::import_("numpy");
+    const nb::object native =
+        np.attr("ascontiguousarray")(obj, nb::arg("dtype") = dtype.attr("newbyteorder")("="));
+    if (nb::try_cast(native, a, false)) {
+      ++input_copies;
+      return a;
+    }
+  }
   // Objects with only numpy's array protocol: numpy.asarray() views them (the array keeps the
   // view, and so the object, alive). Lists and other sequences have neither and are refused.
   if (nb::hasattr(obj, "__array_interface__") || nb::hasattr(obj, "__array__")) {
@@ -52,7 +72,6 @@ Array import_array(nb::handle obj, const char* name) {
     } catch (const nb::python_error&) {  // its __array__ failed: refused below
     }
   }
-  const std::string type = detail::type_of(obj);
   if (nb::hasattr(obj, "requires_grad") && nb::hasattr(obj, "detach") &&
       PyObject_IsTrue(nb::getattr(obj, "requires_grad").ptr()) == 1)
     type_error(name, "got a " + type + " that requires grad; pass .detach()");
@@ -180,31 +199,7 @@ Labels::Labels(nb::handle obj, const char* name, bool allow_bool)
 }
 
 const ParamTable<rvloss::Options>& options_table() {
-  using rvloss::Options;
-  static const ParamTable<Options> table([](auto&& f) {
-    f("voting_step", &Options::voting_step, "Bin size of the vote (delta), metres; > 0.");
-    f("k", &Options::k, "Stage-1 candidates per cluster; >= 1.");
-    f("bidirectional", &Options::bidirectional, "Add the backward term P1 -> P0.");
-    f("rigid_weight", &Options::rigid_weight, "Weight w_r of mean |T'' - F|; finite, >= 0.");
-    f("free_weight", &Options::free_weight, "Weight w_f of mean |F'' - F|; finite, >= 0.");
-    f("selection", &Options::selection,
-      "Rigid-flow selection: 'votes' (the paper's stage-2 vote) or 'consistency' "
-      "(docs/semantics.md, Beyond the paper).",
-      Choices<rvloss::Selection>{{"votes", rvloss::Selection::votes},
-                                 {"consistency", rvloss::Selection::consistency}});
-    f("rigid_model", &Options::rigid_model,
-      "Rigid motion of a cluster: 'translation' (the paper's) or 'se2' (translation + yaw).",
-      Choices<rvloss::RigidModel>{{"translation", rvloss::RigidModel::translation},
-                                  {"se2", rvloss::RigidModel::se2}});
-    f("yaw_step", &Options::yaw_step, "se2: yaw bin, radians; finite, > 0.");
-    f("se2_gate", &Options::se2_gate, "se2: inlier radius of the yaw fit, metres; finite, > 0.");
-    f("se2_iterations", &Options::se2_iterations, "se2: most fit updates per cluster; >= 1.");
-    f("num_threads", &Options::num_threads,
-      "Worker threads, 0 = all cores; results do not depend on it.");
-    f("max_votes", &Options::max_votes,
-      "Most stage-2 votes (cluster size x candidates, summed) of one runoff vote, ~12 bytes "
-      "each; a call that needs more raises ValueError naming k before it allocates them.");
-  });
+  static const ParamTable<rvloss::Options> table;
   return table;
 }
 
@@ -221,6 +216,7 @@ nb::dict timings_dict(const rvloss::Timings& t) {
   d["vote1"] = t.vote1;
   d["stage2"] = t.stage2;
   d["free"] = t.free;
+  d["se2"] = t.se2;
   d["backward_nn"] = t.backward_nn;
   d["loss"] = t.loss;
   d["total"] = t.total;

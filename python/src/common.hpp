@@ -9,7 +9,9 @@
 #include <nanobind/stl/string.h>
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <functional>
@@ -18,6 +20,7 @@
 #include <optional>
 #include <rvloss/errors.hpp>
 #include <rvloss/options.hpp>
+#include <rvloss/options_schema.hpp>
 #include <rvloss/result.hpp>
 #include <string>
 #include <type_traits>
@@ -30,30 +33,54 @@ namespace nb = nanobind;
 
 // ---------------------------------------------------------------------------------- errors
 
-/// Raises TypeError "name: what".
+/// Raises `type` (a Python exception class) with message "name: what" and its `argument`
+/// attribute set to `name`.
+[[noreturn]] inline void raise_named(PyObject* type, const std::string& name,
+                                     const std::string& what) {
+  nb::object err = nb::steal(PyObject_CallFunction(type, "s", (name + ": " + what).c_str()));
+  if (!err.is_valid()) throw nb::python_error();
+  nb::setattr(err, "argument", nb::str(name.c_str()));
+  PyErr_SetObject(type, err.ptr());
+  throw nb::python_error();
+}
+
+/// Raises TypeError "name: what" (its `argument` attribute is `name`).
 [[noreturn]] inline void type_error(const std::string& name, const std::string& what) {
-  throw nb::type_error((name + ": " + what).c_str());
+  raise_named(PyExc_TypeError, name, what);
 }
 
-/// Raises ValueError "name: what".
+/// Raises ValueError "name: what" (its `argument` attribute is `name`).
 [[noreturn]] inline void value_error(const std::string& name, const std::string& what) {
-  throw nb::value_error((name + ": " + what).c_str());
+  raise_named(PyExc_ValueError, name, what);
 }
 
-/// C++ argument name -> Python argument name of one binding ("P0" -> "p0").
+/// Runs `f`, turning rvloss::invalid_argument into ValueError with the core's message (it
+/// names the argument by its C++ name: P0, P1, F0, c0, c1, k, ...) and `argument` attribute.
+template <class F>
+auto translate(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const rvloss::invalid_argument& e) {
+    const std::string what = e.what(), arg = e.argument();
+    raise_named(PyExc_ValueError, arg, what.substr(std::min(what.size(), arg.size() + 2)));
+  }
+}
+
+/// C++ argument name -> Python argument name (the clustering and metrics bindings).
 using Names = std::initializer_list<std::pair<const char*, const char*>>;
 
 /// `text` with every whole-word occurrence of a C++ name replaced by its Python name.
 std::string rename(std::string text, Names names);
 
-/// Runs `f`, turning rvloss::invalid_argument into ValueError
-/// whose message starts with the Python name of the argument.
+/// translate() for bindings whose Python names differ from the C++ ones (clustering, metrics):
+/// the message's names are replaced by the Python ones.
 template <class F>
 auto translate(Names names, F&& f) -> decltype(f()) {
   try {
     return f();
   } catch (const rvloss::invalid_argument& e) {
-    throw nb::value_error(rename(e.what(), names).c_str());
+    const std::string what = rename(e.what(), names), arg = rename(e.argument(), names);
+    raise_named(PyExc_ValueError, arg, what.substr(std::min(what.size(), arg.size() + 2)));
   }
 }
 
@@ -173,13 +200,6 @@ nb::object to_numpy(M&& m) {
 
 // ---------------------------------------------------------------------------------- parameters
 
-/// Names for the values of an enum parameter: {{"eom", ClusterSelection::eom}, ...}.
-template <class E>
-using Choices = std::initializer_list<std::pair<const char*, E>>;
-
-/// Marks a table field whose keyword also takes None, meaning the struct's default.
-struct NoneIsDefault {};
-
 /// One keyword parameter as the signature and docstring show it.
 struct ParamInfo {
   std::string name, type, default_repr, doc;
@@ -187,110 +207,202 @@ struct ParamInfo {
 
 namespace detail {
 
-template <class T>
-std::string type_name() {
-  if constexpr (std::is_same_v<T, bool>) return "bool";
-  if constexpr (std::is_integral_v<T>) return "int";
-  return "float";
+/// "float", "numpy.bool_", "torch.Tensor": the type of `value` as messages name it.
+inline std::string type_of(nb::handle value) {
+  const nb::handle t = value.type();
+  std::string name = nb::type_name(t).c_str();
+  if (name.find('.') == std::string::npos && nb::hasattr(t, "__module__")) {
+    const std::string module = nb::str(nb::getattr(t, "__module__")).c_str();
+    if (module != "builtins") name = module + "." + name;
+  }
+  return name;
 }
 
-inline std::string type_of(nb::handle value) {
-  return nb::type_name(value.type()).c_str();
+/// ", an array of shape (2,)" for an array-like with dimensions, "" otherwise.
+inline bool has_dimensions(nb::handle value) {
+  if (!nb::hasattr(value, "ndim") || !nb::hasattr(value, "shape")) return false;
+  long long ndim = 0;
+  return nb::try_cast(nb::getattr(value, "ndim"), ndim) && ndim != 0;
+}
+
+inline std::string described(nb::handle value) {
+  std::string s = type_of(value);
+  if (has_dimensions(value))
+    s += " of shape " + std::string(nb::str(nb::getattr(value, "shape")).c_str());
+  return s;
+}
+
+inline bool is_bool(nb::handle value) {
+  if (nb::isinstance<nb::bool_>(value)) return true;
+  const std::string t = type_of(value);
+  return t == "numpy.bool_" || t == "numpy.bool";
 }
 
 /// `value` as a T (bool: True/False or numpy.bool_; int: anything with __index__ but bool;
-/// float: any real number but bool), or TypeError/ValueError naming `name`.
+/// float: any real number but bool; arrays with dimensions are refused), or TypeError /
+/// ValueError naming `name`.
 template <class T>
 T cast_value(nb::handle value, const char* name) {
-  const std::string type = type_of(value);
-  const bool is_bool = nb::isinstance<nb::bool_>(value) || type == "numpy.bool_";
+  const bool b = is_bool(value), dims = has_dimensions(value);
   if constexpr (std::is_same_v<T, bool>) {
-    if (!is_bool) type_error(name, "expected a bool, got " + type);
+    if (!b || dims) type_error(name, "expected a bool, got " + described(value));
     return PyObject_IsTrue(value.ptr()) == 1;
   } else if constexpr (std::is_integral_v<T>) {
-    if (is_bool || !nb::hasattr(value, "__index__"))
-      type_error(name, "expected an int, got " + type);
-    long long v = 0;
-    bool fits = nb::try_cast(nb::int_(nb::borrow(value)), v);
+    if (b || dims || !nb::hasattr(value, "__index__"))
+      type_error(name, "expected an int, got " + described(value));
+    PyObject* index = PyNumber_Index(value.ptr());
+    int overflow = 0;
+    long long v = index ? PyLong_AsLongLongAndOverflow(index, &overflow) : -1;
+    Py_XDECREF(index);
+    bool fits = !PyErr_Occurred() && overflow == 0;
+    PyErr_Clear();
     if constexpr (std::is_unsigned_v<T>)
       fits = fits && v >= 0 && static_cast<unsigned long long>(v) <= std::numeric_limits<T>::max();
     else
       fits = fits && v >= std::numeric_limits<T>::min() && v <= std::numeric_limits<T>::max();
-    if (!fits)
+    if (!fits && std::is_unsigned_v<T> && overflow > 0 && index) {
+      const unsigned long long u = PyLong_AsUnsignedLongLong(value.ptr());
+      fits = !PyErr_Occurred() && u <= std::numeric_limits<T>::max();
+      PyErr_Clear();
+      if (fits) return static_cast<T>(u);
+    }
+    if (!fits) {
+      std::string text = nb::repr(value).c_str();
+      if (text.size() > 40) text = text.substr(0, 20) + "..." + text.substr(text.size() - 10);
       value_error(name, std::string(std::is_unsigned_v<T> ? "must be a non-negative 64-bit int"
                                                           : "must fit in a 32-bit int") +
-                            ", got " + nb::repr(value).c_str());
+                            ", got " + text);
+    }
     return static_cast<T>(v);
   } else {
-    if (is_bool || !(nb::hasattr(value, "__float__") || nb::hasattr(value, "__index__")))
-      type_error(name, "expected a float, got " + type);
-    return static_cast<T>(nb::cast<double>(nb::float_(nb::borrow(value))));
+    if (b || dims || !(nb::hasattr(value, "__float__") || nb::hasattr(value, "__index__")))
+      type_error(name, "expected a float, got " + described(value));
+    const double v = PyFloat_AsDouble(value.ptr());
+    if (v == -1.0 && PyErr_Occurred()) {
+      nb::python_error e;
+      value_error(name, "expected a float, got " + described(value) + " (" + e.what() + ")");
+    }
+    return static_cast<T>(v);
   }
 }
 
-template <class E>
-E cast_choice(nb::handle value, const char* name,
-              const std::vector<std::pair<const char*, E>>& choices) {
-  std::string names;
-  for (const auto& c : choices) names += (names.empty() ? "'" : ", '") + std::string(c.first) + "'";
-  if (!nb::isinstance<nb::str>(value)) type_error(name, "expected one of " + names);
-  const std::string s = nb::cast<std::string>(value);
-  for (const auto& c : choices)
-    if (s == c.first) return c.second;
-  value_error(name, "expected one of " + names + ", got '" + s + "'");
+/// The Python value of field `f` holding `v`: bool, int, float, the choice's name, or None
+/// where 0 means unset.
+template <class S, class T>
+nb::object to_python(const rvloss::Field<S, T>& f, const T& v) {
+  using Row = rvloss::Field<S, T>;
+  if constexpr (Row::kind == rvloss::OptionKind::choice) {
+    return nb::str(rvloss::value_text(f, v).c_str());
+  } else {
+    if (f.zero_is_unset && v == 0) return nb::none();
+    return nb::cast(v);
+  }
+}
+
+template <class S, class T>
+std::string python_type(const rvloss::Field<S, T>& f) {
+  using Row = rvloss::Field<S, T>;
+  std::string t;
+  if constexpr (Row::kind == rvloss::OptionKind::boolean) t = "bool";
+  if constexpr (Row::kind == rvloss::OptionKind::integer) t = "int";
+  if constexpr (Row::kind == rvloss::OptionKind::real) t = "float";
+  if constexpr (Row::kind == rvloss::OptionKind::choice) {
+    t = "typing.Literal[";
+    for (std::size_t i = 0; i < f.num_choices; ++i)
+      t += std::string(i ? ", '" : "'") + f.choices[i].name + "'";
+    t += "]";
+  }
+  return f.zero_is_unset ? t + " | None" : t;
 }
 
 }  // namespace detail
 
-/// Reads keyword arguments into a parameter struct `P` whose fields a table lists:
-///
-///   template <class F> void table(F&& f) {
-///     f("voting_step", &Options::voting_step, "doc");                       // float/int/bool
-///     f("method", &Params::method, "doc", Choices<Method>{{"a", Method::a}}); // enum <- str
-///     f("min_samples", &Params::min_samples, "doc", NoneIsDefault{});       // None: default
-///   }
-///
-/// Adding a field to the table adds the keyword to every binding that uses it, with its type,
-/// default (from a default-constructed `P`) and doc in the signature and docstring.
+/// Reads keyword arguments into an options struct `P` from its schema (rvloss::Schema<P>,
+/// include/rvloss/options_schema.hpp): each row is a keyword with its type, default (from
+/// `defaults`), allowed values and doc, in the signature and docstring of every binding that
+/// uses the table. A value of the wrong type raises TypeError, one out of its range ValueError,
+/// both naming the option ("voting_step: must be finite and > 0, got 0.0").
 template <class P>
 class ParamTable {
  public:
-  template <class Table>
-  explicit ParamTable(Table table) {
-    const P defaults{};
-    table([&](const char* name, auto member, const char* doc, auto... extra) {
-      using T = std::remove_cv_t<std::remove_reference_t<decltype(defaults.*member)>>;
-      static_assert(sizeof...(extra) <= 1, "one Choices list or NoneIsDefault at most");
-      ParamInfo info{name, "", "", doc};
-      if constexpr ((std::is_same_v<decltype(extra), NoneIsDefault> || ...)) {
-        info.type = detail::type_name<T>() + " | None";
-        info.default_repr = "None";
-        setters_.push_back([name, member](P& p, nb::handle v) {
-          if (!v.is_none()) p.*member = detail::cast_value<T>(v, name);
-        });
-      } else if constexpr (sizeof...(extra) == 1) {
-        const std::vector<std::pair<const char*, T>> list(extra...);
-        std::string literal;
-        for (const auto& c : list) {
-          literal += (literal.empty() ? "'" : ", '") + std::string(c.first) + "'";
-          if (c.second == defaults.*member) info.default_repr = "'" + std::string(c.first) + "'";
+  explicit ParamTable(const P& defaults = P{}) : defaults_(defaults) {
+    rvloss::for_each_field<P>([&](const auto& f) {
+      using T = typename std::decay_t<decltype(f)>::value_type;
+      using Row = std::decay_t<decltype(f)>;
+      constexpr bool numeric =
+          Row::kind == rvloss::OptionKind::real || Row::kind == rvloss::OptionKind::integer;
+      ParamInfo info{f.name, detail::python_type(f),
+                     nb::repr(detail::to_python(f, defaults.*f.member)).c_str(), f.doc};
+      if (numeric && !f.zero_is_unset) info.doc += " " + rvloss::requirement(f) + ".";
+      const Row row = f;
+      setters_.push_back([row](P& p, nb::handle v) {
+        if (row.zero_is_unset && v.is_none()) {
+          p.*row.member = T{};
+          return;
         }
-        info.type = "typing.Literal[" + literal + "]";
-        setters_.push_back([name, member, list](P& p, nb::handle v) {
-          p.*member = detail::cast_choice<T>(v, name, list);
-        });
-      } else {
-        info.type = detail::type_name<T>();
-        info.default_repr = nb::cast<std::string>(nb::repr(nb::cast(defaults.*member)));
-        setters_.push_back(
-            [name, member](P& p, nb::handle v) { p.*member = detail::cast_value<T>(v, name); });
-      }
+        T x{};
+        if constexpr (Row::kind == rvloss::OptionKind::choice) {
+          const std::string names = rvloss::requirement(row);
+          if (!nb::isinstance<nb::str>(v))
+            type_error(row.name, "expected " + names + ", got " + detail::described(v));
+          const std::string text = nb::cast<std::string>(v);
+          bool found = false;
+          for (std::size_t i = 0; i < row.num_choices; ++i)
+            if (text == row.choices[i].name) {
+              x = row.choices[i].value;
+              found = true;
+            }
+          if (!found) value_error(row.name, "must be " + names + ", got '" + text + "'");
+        } else {
+          x = detail::cast_value<T>(v, row.name);
+        }
+        if (!rvloss::allowed(row, x) || (row.zero_is_unset && x == T{})) {
+          std::string got = nb::repr(v).c_str();
+          if (got.size() > 40) got = got.substr(0, 20) + "..." + got.substr(got.size() - 10);
+          value_error(row.name,
+                      "must be " + (row.zero_is_unset ? ">= 1 or None" : rvloss::requirement(row)) +
+                          ", got " + got);
+        }
+        p.*row.member = x;
+      });
+      getters_.push_back([row](const P& p) { return detail::to_python(row, p.*row.member); });
+      describe_.push_back([row, defaults](nb::dict& d) {
+        d["name"] = row.name;
+        d["type"] = detail::python_type(row);
+        d["default"] = detail::to_python(row, defaults.*row.member);
+        d["doc"] = row.doc;
+        d["requirement"] = rvloss::requirement(row);
+        nb::object lo = nb::none(), hi = nb::none(), choices = nb::none();
+        if constexpr (Row::kind == rvloss::OptionKind::real ||
+                      Row::kind == rvloss::OptionKind::integer) {
+          if (std::isfinite(row.range.min)) lo = nb::float_(row.range.min);
+          if (std::isfinite(row.range.max)) hi = nb::float_(row.range.max);
+          if constexpr (Row::kind == rvloss::OptionKind::integer) {
+            if (!lo.is_none()) lo = nb::int_(static_cast<long long>(row.range.min));
+            if (!hi.is_none()) hi = nb::int_(static_cast<long long>(row.range.max));
+          }
+        }
+        if constexpr (Row::kind == rvloss::OptionKind::choice) {
+          nb::list l;
+          for (std::size_t i = 0; i < row.num_choices; ++i) l.append(row.choices[i].name);
+          choices = nb::tuple(l);
+        }
+        d["min"] = lo;
+        d["min_open"] = row.range.min_open;
+        d["max"] = hi;
+        d["max_open"] = row.range.max_open;
+        d["finite"] = row.range.finite;
+        d["choices"] = choices;
+        d["none_is_unset"] = row.zero_is_unset;
+      });
       info_.push_back(std::move(info));
     });
   }
 
-  /// `base` with the fields named in `kwargs` set; TypeError for an unknown keyword.
-  P read(const nb::kwargs& kwargs, const char* function, P base = P{}) const {
+  /// The defaults with the fields named in `kwargs` set; TypeError for an unknown keyword
+  /// ("`function`() got an unexpected keyword argument 'x'").
+  P read(const nb::kwargs& kwargs, const char* function) const {
+    P base = defaults_;
     std::size_t used = 0;
     for (std::size_t i = 0; i < info_.size(); ++i) {
       PyObject* v = PyDict_GetItemString(kwargs.ptr(), info_[i].name.c_str());
@@ -311,6 +423,25 @@ class ParamTable {
       }
     }
     return base;
+  }
+
+  /// Every field of `p` as {name: Python value}, in schema order.
+  nb::dict to_dict(const P& p) const {
+    nb::dict d;
+    for (std::size_t i = 0; i < info_.size(); ++i) d[info_[i].name.c_str()] = getters_[i](p);
+    return d;
+  }
+
+  /// The schema as a tuple of dicts (name, type, default, doc, requirement, min, min_open, max,
+  /// max_open, finite, choices, none_is_unset).
+  nb::tuple schema() const {
+    nb::list l;
+    for (const auto& f : describe_) {
+      nb::dict d;
+      f(d);
+      l.append(d);
+    }
+    return nb::tuple(l);
   }
 
   const std::vector<ParamInfo>& info() const { return info_; }
@@ -335,11 +466,14 @@ class ParamTable {
   }
 
  private:
+  P defaults_;
   std::vector<ParamInfo> info_;
   std::vector<std::function<void(P&, nb::handle)>> setters_;
+  std::vector<std::function<nb::object(const P&)>> getters_;
+  std::vector<std::function<void(nb::dict&)>> describe_;
 };
 
-/// The keyword options of compute(), refine() and Workspace, one line per rvloss::Options field.
+/// The keyword options of compute(), refine() and Workspace: Schema<Options>.
 const ParamTable<rvloss::Options>& options_table();
 
 /// A string kept for the life of the module (nanobind keeps pointers to signatures and docs).

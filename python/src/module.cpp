@@ -11,4 +11,5 @@ NB_MODULE(_core, m) {
   bind_workspace(m);
   bind_clustering(m);
   bind_metrics(m);
+  bind_options(m);
 }

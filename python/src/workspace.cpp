@@ -19,8 +19,8 @@ class PyWorkspace {
     return in.bytes == 4 ? compute_as<float>(in, c0, c1, opt) : compute_as<double>(in, c0, c1, opt);
   }
 
-  nb::tuple refine(nb::handle p0, nb::handle p1, nb::handle f0, nb::handle c0,
-                   const nb::kwargs& kwargs) {
+  PyRefineResult refine(nb::handle p0, nb::handle p1, nb::handle f0, nb::handle c0,
+                        const nb::kwargs& kwargs) {
     const CloudInputs in = read_clouds(p0, p1, f0);
     const rvloss::Options opt = options_table().read(kwargs, "refine");
     return in.bytes == 4 ? refine_as<float>(in, c0, opt) : refine_as<double>(in, c0, opt);
@@ -45,7 +45,7 @@ class PyWorkspace {
                       const rvloss::Options& opt) {
     const Cloud<S> P0(in.p0), P1(in.p1), F0(in.f0);
     const Labels l0(c0, "c0"), l1(c1, "c1");
-    rvloss::Result<S> r = translate(kComputeNames, [&] {
+    rvloss::Result<S> r = translate([&] {
       nb::gil_scoped_release nogil;
       const std::lock_guard<std::mutex> lock(mutex_);
       const auto& kept = get<S>().compute(P0.map(), P1.map(), F0.map(), l0.map(), l1.map(), opt);
@@ -55,10 +55,10 @@ class PyWorkspace {
   }
 
   template <class S>
-  nb::tuple refine_as(const CloudInputs& in, nb::handle c0, const rvloss::Options& opt) {
+  PyRefineResult refine_as(const CloudInputs& in, nb::handle c0, const rvloss::Options& opt) {
     const Cloud<S> P0(in.p0), P1(in.p1), F0(in.f0);
     const Labels l0(c0, "c0");
-    rvloss::RefineResult<S> r = translate(kComputeNames, [&] {
+    rvloss::RefineResult<S> r = translate([&] {
       nb::gil_scoped_release nogil;
       const std::lock_guard<std::mutex> lock(mutex_);
       const auto& kept = get<S>().refine(P0.map(), P1.map(), F0.map(), l0.map(), opt);
@@ -78,9 +78,7 @@ void bind_workspace(nb::module_& m) {
   const std::string compute_sig = "def compute(self, " + args_sig({"p0", "p1", "f0", "c0", "c1"}) +
                                   ", *" + options_table().signature() + ") -> Result";
   const std::string refine_sig = "def refine(self, " + args_sig({"p0", "p1", "f0", "c0"}) + ", *" +
-                                 options_table().signature() +
-                                 ") -> tuple[numpy.typing.NDArray[typing.Any], "
-                                 "numpy.typing.NDArray[typing.Any]]";
+                                 options_table().signature() + ") -> RefineResult";
   nb::class_<PyWorkspace>(
       m, "Workspace",
       "Storage kept across compute() and refine() calls (one per training loop or job): the\n"

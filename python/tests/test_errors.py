@@ -35,7 +35,7 @@ CASES = [
         replaced(0, P.astype(np.int64)),
         {},
         TypeError,
-        r"p0: expected float32 or float64, got int64",
+        r"P0: expected float32 or float64, got int64",
     ),
     (
         "float16",
@@ -43,16 +43,16 @@ CASES = [
         replaced(2, F.astype(np.float16)),
         {},
         TypeError,
-        r"f0: expected float32 or float64, got float16",
+        r"F0: expected float32 or float64, got float16",
     ),
-    ("complex", rvloss.compute, replaced(1, Q.astype(np.complex128)), {}, TypeError, r"p1: "),
+    ("complex", rvloss.compute, replaced(1, Q.astype(np.complex128)), {}, TypeError, r"P1: "),
     (
         "mixed-float32-float64",
         rvloss.compute,
         replaced(1, Q.astype(np.float32)),
         {},
         TypeError,
-        r"p0, p1, f0: must share one dtype, got float64, float32 and float64",
+        r"P1: must have P0's dtype: P0, P1, F0 are float64, float32 and float64",
     ),
     (
         "shape-N-2",
@@ -60,7 +60,7 @@ CASES = [
         replaced(0, P[:, :2]),
         {},
         TypeError,
-        r"p0: expected shape \(N, 3\), got \(300, 2\)",
+        r"P0: expected shape \(N, 3\), got \(300, 2\)",
     ),
     (
         "3-D-array",
@@ -68,11 +68,11 @@ CASES = [
         replaced(2, F[None]),
         {},
         TypeError,
-        r"f0: expected shape \(N, 3\), got \(1, 300, 3\)",
+        r"F0: expected shape \(N, 3\), got \(1, 300, 3\)",
     ),
-    ("1-D-cloud", rvloss.compute, replaced(1, Q.ravel()), {}, TypeError, r"p1: expected shape"),
-    ("list", rvloss.compute, replaced(0, P.tolist()), {}, TypeError, r"p0: expected an array"),
-    ("none", rvloss.compute, replaced(1, None), {}, TypeError, r"p1: expected an array"),
+    ("1-D-cloud", rvloss.compute, replaced(1, Q.ravel()), {}, TypeError, r"P1: expected shape"),
+    ("list", rvloss.compute, replaced(0, P.tolist()), {}, TypeError, r"P0: expected an array"),
+    ("none", rvloss.compute, replaced(1, None), {}, TypeError, r"P1: expected an array"),
     ("string-labels", rvloss.compute, replaced(3, "abc"), {}, TypeError, r"c0: expected an array"),
     (
         "nan",
@@ -80,7 +80,7 @@ CASES = [
         replaced(1, with_nan(Q)),
         {},
         ValueError,
-        r"p1: non-finite value in row 7",
+        r"P1: non-finite value in row 7",
     ),
     (
         "inf",
@@ -88,17 +88,17 @@ CASES = [
         replaced(2, np.where(F == 0, np.inf, F)),
         {},
         ValueError,
-        r"f0: non-finite",
+        r"F0: non-finite",
     ),
-    ("empty", rvloss.compute, [P[:0], Q, F[:0], C[:0], C], {}, ValueError, r"p0: is empty"),
-    ("empty-target", rvloss.compute, [P, Q[:0], F, C, C[:0]], {}, ValueError, r"p1: is empty"),
+    ("empty", rvloss.compute, [P[:0], Q, F[:0], C[:0], C], {}, ValueError, r"P0: is empty"),
+    ("empty-target", rvloss.compute, [P, Q[:0], F, C, C[:0]], {}, ValueError, r"P1: is empty"),
     (
         "mismatched-rows",
         rvloss.compute,
         replaced(2, F[:-1]),
         {},
         ValueError,
-        r"f0: has 299 rows but p0 has 300",
+        r"F0: has 299 rows but P0 has 300",
     ),
     (
         "labels-wrong-length",
@@ -106,7 +106,7 @@ CASES = [
         replaced(4, C[:10]),
         {},
         ValueError,
-        r"c1: has 10 entries but p1 has 300",
+        r"c1: has 10 entries but P1 has 300",
     ),
     (
         "bool-labels",
@@ -209,15 +209,14 @@ CASES = [
         TypeError,
         r"compute\(\) got an unexpected keyword argument 'kk'",
     ),
-    ("big-endian", rvloss.compute, replaced(0, P.astype(">f8")), {}, TypeError, r"p0: "),
-    ("refine-nan", rvloss.refine, [with_nan(P), Q, F, C], {}, ValueError, r"p0: non-finite"),
+    ("refine-nan", rvloss.refine, [with_nan(P), Q, F, C], {}, ValueError, r"P0: non-finite"),
     (
         "refine-mixed",
         rvloss.refine,
         [P, Q, F.astype(np.float32), C],
         {},
         TypeError,
-        r"p0, p1, f0: must share one dtype",
+        r"F0: must have P0's dtype",
     ),
     ("refine-labels", rvloss.refine, [P, Q, F, C[:3]], {}, ValueError, r"c0: has 3 entries"),
     ("refine-k", rvloss.refine, [P, Q, F, C], {"k": 0}, ValueError, r"k: "),
@@ -235,7 +234,7 @@ CASES = [
         [P, Q, F, C],
         {"selection": "crowd"},
         ValueError,
-        r"selection: expected one of 'votes', 'consistency', got 'crowd'",
+        r"selection: must be votes or consistency, got 'crowd'",
     ),
     ("refine-yaw-step", rvloss.refine, [P, Q, F, C], {"yaw_step": 0.0}, ValueError, r"yaw_step: "),
     (
@@ -271,7 +270,7 @@ CASES = [
         [P],
         {"cluster_selection_method": "best"},
         ValueError,
-        r"cluster_selection_method: expected one of 'eom', 'leaf', got 'best'",
+        r"cluster_selection_method: must be eom or leaf, got 'best'",
     ),
     (
         "hdbscan-method-type",
@@ -358,7 +357,7 @@ def test_workspace_and_accumulator_raise_the_same_errors():
     ws = rvloss.Workspace()
     with pytest.raises(ValueError, match="^k: "):
         ws.compute(P, Q, F, C, C, k=0)
-    with pytest.raises(TypeError, match="^p0, p1, f0: "):
+    with pytest.raises(TypeError, match="^P1: must have P0's dtype"):
         ws.refine(P, Q.astype(np.float32), F, C)
     with pytest.raises(ValueError, match="^convention: "):
         rvloss.metrics.Accumulator("av3")
@@ -417,3 +416,89 @@ def test_nothing_but_type_and_value_errors_escape():
                 fn(*args)
             except (TypeError, ValueError):
                 pass
+
+
+# ------------------------------------------------------------------ options and arrays from numpy
+
+
+def test_numpy_bool_is_a_bool_option():
+    a = rvloss.compute(P, Q, F, C, C, bidirectional=np.bool_(False))
+    b = rvloss.compute(P, Q, F, C, C, bidirectional=False)
+    assert a.loss == b.loss and a.nn.shape == (0,)
+    with pytest.raises(TypeError, match="^k: expected an int, got numpy.bool_"):
+        rvloss.compute(P, Q, F, C, C, k=np.bool_(True))
+
+
+@pytest.mark.parametrize(
+    "options,error,pattern",
+    [
+        ({"voting_step": 10**400}, ValueError, r"voting_step: expected a float, got int \("),
+        ({"rigid_weight": -(10**400)}, ValueError, r"rigid_weight: expected a float"),
+        ({"k": 10**400}, ValueError, r"k: must fit in a 32-bit int, got 1000000000000000000"),
+        ({"max_votes": 2**64}, ValueError, r"max_votes: must be a non-negative 64-bit int"),
+        (
+            {"voting_step": np.array([0.1, 0.2])},
+            TypeError,
+            r"voting_step: expected a float, got numpy.ndarray of shape \(2,\)",
+        ),
+        (
+            {"voting_step": np.array([0.1])},
+            TypeError,
+            r"voting_step: expected a float, got numpy.ndarray of shape \(1,\)",
+        ),
+        ({"k": np.array([3])}, TypeError, r"k: expected an int, got numpy.ndarray"),
+        ({"bidirectional": np.array([True])}, TypeError, r"bidirectional: expected a bool"),
+        (
+            {"selection": np.array(["votes"])},
+            TypeError,
+            r"selection: expected votes or consistency",
+        ),
+    ],
+)
+def test_odd_option_values_raise_errors_naming_the_option(options, error, pattern):
+    with pytest.raises(error, match="^" + pattern) as e:
+        rvloss.compute(P, Q, F, C, C, **options)
+    assert e.value.argument == next(iter(options))
+
+
+def test_zero_dimensional_arrays_are_scalars():
+    a = rvloss.compute(P, Q, F, C, C, voting_step=np.array(0.02), k=np.int64(4))
+    assert a.loss == rvloss.compute(P, Q, F, C, C, voting_step=0.02, k=4).loss
+
+
+def test_big_endian_and_structured_views_are_read_like_native_arrays():
+    want = rvloss.compute(P, Q, F, C, C)
+    rec = np.zeros(300, dtype=[("xyz", "f8", 3), ("i", "i4")])
+    rec["xyz"] = P
+    rec["i"] = C
+    for args in (
+        [P.astype(">f8"), Q.astype(">f8"), F.astype(">f8"), C.astype(">i4"), C.astype(">i8")],
+        [rec["xyz"], Q, F, rec["i"], C],
+    ):
+        got = rvloss.compute(*args)
+        assert got.loss == want.loss
+        assert np.array_equal(got.grad, want.grad) and np.array_equal(got.rigid1, want.rigid1)
+
+
+def test_object_and_string_arrays_are_refused_by_name():
+    with pytest.raises(TypeError, match="^P0: expected a numeric array, got dtype object"):
+        rvloss.compute(P.astype(object), Q, F, C, C)
+    with pytest.raises(TypeError, match="^c1: expected a numeric array, got dtype <U"):
+        rvloss.compute(P, Q, F, C, C.astype(str))
+    with pytest.raises(TypeError, match="^P1: expected a numeric array"):
+        rvloss.compute(P, np.zeros(300, dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")]), F, C, C)
+
+
+def test_meta_tensors_are_refused_by_name():
+    torch = pytest.importorskip("torch")
+    with pytest.raises(TypeError, match="^F0: got a torch.Tensor on the meta device"):
+        rvloss.compute(P, Q, torch.zeros(300, 3, dtype=torch.float64, device="meta"), C, C)
+
+
+def test_errors_carry_the_argument_name():
+    with pytest.raises(ValueError) as e:
+        rvloss.compute(with_nan(P), Q, F, C, C)
+    assert e.value.argument == "P0" and str(e.value).startswith("P0: ")
+    with pytest.raises(TypeError) as e:
+        rvloss.compute(P, Q, F, C, C.astype(float))
+    assert e.value.argument == "c1"

@@ -443,23 +443,37 @@ def _inf_row(t):
 
 
 ERRORS = [
-    ({"pc0": lambda t: t.numpy()}, TypeError, "pc0"),
-    ({"pc0": lambda t: t[:, :2]}, TypeError, "pc0"),
-    ({"pc1": lambda t: t[None]}, TypeError, "pc1"),
-    ({"pc0": lambda t: t.to(torch.int64)}, TypeError, "pc0"),
-    ({"pc1": lambda t: t.to(torch.float32)}, TypeError, "pc0, pc1"),
-    ({"est_flow": lambda t: t.to(torch.float32)}, TypeError, "est_flow"),
-    ({"est_flow": lambda t: t[:-1]}, ValueError, "est_flow"),
-    ({"est_flow": lambda t: t.tolist()}, TypeError, "est_flow"),
-    ({"labels0": lambda t: t.to(torch.float32)}, TypeError, "labels0"),
-    ({"labels0": lambda t: t.to(torch.bool)}, TypeError, "labels0"),
-    ({"labels0": lambda t: t[:, None]}, TypeError, "labels0"),
-    ({"labels1": lambda t: t[1:]}, ValueError, "labels1"),
-    ({"labels1": lambda t: t.to(torch.int64) * 2**40}, ValueError, "labels1"),
-    ({"pc0": _nan_row}, ValueError, "pc0"),
-    ({"est_flow": _inf_row}, ValueError, "est_flow"),
-    ({"pc1": lambda t: t[:0], "labels1": lambda t: t[:0]}, ValueError, "pc1"),
-    ({"pc0": lambda t: t.to("meta")}, ValueError, "pc0"),
+    ({"pc0": lambda t: t.numpy()}, TypeError, "P0"),
+    ({"pc0": lambda t: t[:, :2]}, TypeError, "P0"),
+    ({"pc1": lambda t: t[None]}, TypeError, "P1"),
+    ({"pc0": lambda t: t.to(torch.int64)}, TypeError, "P0"),
+    ({"pc1": lambda t: t.to(torch.float32)}, TypeError, "P0, P1"),
+    ({"est_flow": lambda t: t.to(torch.float32)}, TypeError, "F0"),
+    ({"est_flow": lambda t: t[:-1]}, ValueError, "F0"),
+    ({"est_flow": lambda t: t.tolist()}, TypeError, "F0"),
+    ({"labels0": lambda t: t.to(torch.float32)}, TypeError, "c0"),
+    ({"labels0": lambda t: t.to(torch.bool)}, TypeError, "c0"),
+    ({"labels0": lambda t: t[:, None]}, TypeError, "c0"),
+    ({"labels1": lambda t: t[1:]}, ValueError, "c1"),
+    ({"labels1": lambda t: t.to(torch.int64) * 2**40}, ValueError, "c1"),
+    ({"pc0": _nan_row}, ValueError, "P0"),
+    ({"est_flow": _inf_row}, ValueError, "F0"),
+    ({"pc1": lambda t: t[:0], "labels1": lambda t: t[:0]}, ValueError, "P1"),
+    ({"pc0": lambda t: t.to("meta")}, TypeError, "P0"),
+    (
+        {
+            "pc0": lambda t: t.to("meta"),
+            "pc1": lambda t: t.to("meta"),
+            "est_flow": lambda t: t.to("meta"),
+            "labels0": lambda t: t.to("meta"),
+            "labels1": lambda t: t.to("meta"),
+        },
+        TypeError,
+        "P0",
+    ),
+    ({"max_votes": 10}, ValueError, "k"),
+    ({"bidirectional": np.array([True])}, TypeError, "bidirectional"),
+    ({"voting_step": 10**400}, ValueError, "voting_step"),
     ({"voting_step": 0.0}, ValueError, "voting_step"),
     ({"voting_step": float("nan")}, ValueError, "voting_step"),
     ({"voting_step": "0.01"}, TypeError, "voting_step"),
@@ -489,24 +503,24 @@ def test_bad_input_is_a_named_error(changes, error, name):
 
 
 BATCH_ERRORS = [
-    (lambda c: [c[0], c[1], c[2], c[3], c[4][0]], TypeError, "labels1"),
-    (lambda c: [c[0], c[1][:2], c[2], c[3], c[4]], ValueError, "pc1"),
-    (lambda c: [[], [], [], [], []], ValueError, "pc0"),
+    (lambda c: [c[0], c[1], c[2], c[3], c[4][0]], TypeError, "c1"),
+    (lambda c: [c[0], c[1][:2], c[2], c[3], c[4]], ValueError, "P1"),
+    (lambda c: [[], [], [], [], []], ValueError, "P0"),
     (
         lambda c: [c[0], c[1], [c[2][0], c[2][1][:-1], c[2][2]], c[3], c[4]],
         ValueError,
-        "est_flow[1]",
+        "F0[1]",
     ),
     (
         lambda c: [c[0], c[1], c[2], c[3], [c[4][0], c[4][1], c[4][2].float()]],
         TypeError,
-        "labels1[2]",
+        "c1[2]",
     ),
-    (lambda c: [[c[0][0], _nan_row(c[0][1]), c[0][2]], *c[1:]], ValueError, "pc0[1]"),
+    (lambda c: [[c[0][0], _nan_row(c[0][1]), c[0][2]], *c[1:]], ValueError, "P0[1]"),
     (
         lambda c: [[t.float() if i == 1 else t for i, t in enumerate(x)] for x in c[:3]] + c[3:],
         TypeError,
-        "pc0[1]",
+        "P0[1]",
     ),
 ]
 
@@ -566,3 +580,41 @@ def test_adam_steps_move_the_flow_towards_the_motion(synthetic):
     assert moving.sum() > 500
     assert losses[-1] < 0.25 * losses[0]
     assert epe[-1] < 0.5 * epe[0]
+
+
+# ------------------------------------------------------------------ what autograd cannot give
+
+
+def test_create_graph_is_refused_instead_of_a_silent_constant_gradient():
+    pc0, pc1, f0, c0, c1 = torch_pair(300, 21)
+    for use in ("loss", "rigid0", "pseudo_label_loss"):
+        f = f0.clone().requires_grad_()
+        loss, aux = rt.rvloss(pc0, pc1, f, c0, c1)
+        if use == "rigid0":
+            loss = aux["rigid0"]
+        if use == "pseudo_label_loss":
+            loss, _ = rt.pseudo_label_loss(f, aux["pseudo_labels"])
+        with pytest.raises(RuntimeError, match="create_graph=True"):
+            torch.autograd.grad(loss, f, create_graph=True)
+        (g,) = torch.autograd.grad(loss, f)  # a plain gradient still works
+        assert torch.isfinite(g).all()
+
+
+def test_numpy_bool_options():
+    pair = torch_pair(300, 22)
+    a, _ = rt.rvloss(*pair, bidirectional=np.bool_(False))
+    b, _ = rt.rvloss(*pair, bidirectional=False)
+    assert a.item() == b.item()
+    assert rt.RVLoss(bidirectional=np.bool_(False)).options["bidirectional"] is False
+
+
+def test_terms_and_their_gradient_are_the_cores():
+    pair = torch_pair(1200, 23)
+    f = pair[2].clone().requires_grad_()
+    loss, aux = rt.rvloss(pair[0], pair[1], f, pair[3], pair[4], rigid_weight=0.6)
+    (0.3 * aux["rigid0"] + 1.7 * aux["free1"]).backward()
+    r = core(*pair, rigid_weight=0.6)
+    for name in ("rigid0", "free0", "rigid1", "free1"):
+        assert aux[name].item() == r.terms[name]
+    want = rvloss.terms_gradient(pair[2].numpy(), r, rigid0=0.3, free1=1.7)
+    assert np.array_equal(f.grad.numpy(), want)
