@@ -251,11 +251,13 @@ def test_result_fields_and_timings(synthetic):
         "vote1",
         "stage2",
         "free",
+        "se2",
         "backward_nn",
         "loss",
         "total",
         "nn_queries",
     }
+    assert set(r.terms) == {"rigid0", "free0", "rigid1", "free1"}
     assert r.timings["total"] > 0 and r.timings["nn_queries"] > 0
     assert repr(r).startswith("Result(loss=") and f"L0={len(P0)}," in repr(r)
     assert np.array_equal(r.flow1, -F0[r.nn])
