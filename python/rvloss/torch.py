@@ -10,10 +10,10 @@ differentiation, the paper's stop-gradient::
 with the backward flow ``F1 = -F0[nn]``, ``nn_j = argmin_i |pc1_j - (pc0_i + F0_i)|``. The
 loss, its terms and their gradients are the core's (``Result.loss``, ``Result.terms``,
 ``Result.grad`` and, where a term is used on its own, :func:`rvloss.terms_gradient`): this
-module only wraps them. (:func:`pseudo_label_loss`, which has no vote, forms its terms in torch
-on the labels' device with the core's float64 operations.) The gradient with respect to ``F0`` has ``u(0) = 0``: 0 where a residual
-is exactly 0, never NaN. It is not differentiable itself: a backward pass with
-``create_graph=True`` raises RuntimeError.
+module only wraps them (:func:`pseudo_label_loss`, which has no vote, forms its terms in torch
+on the labels' device with the core's float64 operations). The gradient with respect to ``F0``
+has ``u(0) = 0``: 0 where a residual is exactly 0, never NaN. It is not differentiable itself:
+a backward pass with ``create_graph=True`` raises RuntimeError.
 
 Options are the core's (:func:`rvloss.options_schema`): the same names, defaults and checks as
 :func:`rvloss.compute`. Messages name the arguments as the core does: ``P0``, ``P1``, ``F0``,
