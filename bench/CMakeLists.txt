@@ -10,7 +10,6 @@ add_executable(rvloss_variants_bench bench_variants.cpp)
 target_link_libraries(rvloss_variants_bench PRIVATE rvloss::rvloss benchmark::benchmark)
 rvloss_warnings(rvloss_variants_bench)
 
-# The CUDA backend against the CPU backend (RVLOSS_CUDA; run by bench/cuda/gpu_check.sh).
-if(RVLOSS_CUDA)
-  add_subdirectory(cuda)
-endif()
+# The CUDA backend: its NN counters on Thrust's OMP system; with RVLOSS_CUDA, against the CPU
+# backend on a GPU (bench/cuda/gpu_check.sh).
+add_subdirectory(cuda)

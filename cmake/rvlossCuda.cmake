@@ -23,3 +23,18 @@ if(RVLOSS_CUDA)
     install(EXPORT rvlossCudaTargets NAMESPACE rvloss:: DESTINATION ${RVLOSS_CMAKE_DIR})
   endif()
 endif()
+
+# CCCL (Thrust) headers and OpenMP: the backend compiled by the host compiler on Thrust's OMP
+# system (tests/cuda, bench/cuda/nn_counters.cpp, the Python test module rvloss._cuda_omp).
+# No GPU and no nvcc needed.
+find_package(CUDAToolkit QUIET)
+find_path(RVLOSS_CCCL_INCLUDE_DIR thrust/version.h
+          HINTS ${CUDAToolkit_INCLUDE_DIRS} ENV CUDA_PATH ENV CUDA_HOME
+          PATHS /usr/local/cuda /opt/cuda
+          PATH_SUFFIXES cccl include/cccl include
+          DOC "CCCL (Thrust) headers for the OMP builds of the CUDA backend")
+find_package(OpenMP COMPONENTS CXX QUIET)
+set(rvloss_cuda_omp_found OFF)
+if(RVLOSS_CCCL_INCLUDE_DIR AND OpenMP_CXX_FOUND)
+  set(rvloss_cuda_omp_found ON)
+endif()

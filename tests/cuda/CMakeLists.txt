@@ -4,17 +4,7 @@
 #    GPU and no nvcc).
 #  - with RVLOSS_CUDA=ON: rvloss_cuda_tests (the same tests built by nvcc, run on a GPU) and
 #    rvloss_cuda_compile_check (every entry point instantiated by nvcc).
-find_package(CUDAToolkit QUIET)
-find_path(RVLOSS_CCCL_INCLUDE_DIR thrust/version.h
-          HINTS ${CUDAToolkit_INCLUDE_DIRS} ENV CUDA_PATH ENV CUDA_HOME
-          PATHS /usr/local/cuda /opt/cuda
-          PATH_SUFFIXES cccl include/cccl include
-          DOC "CCCL (Thrust) headers for the OMP build of the CUDA backend's tests")
-find_package(OpenMP COMPONENTS CXX)
-set(rvloss_cuda_omp_default OFF)
-if(RVLOSS_CCCL_INCLUDE_DIR AND OpenMP_CXX_FOUND)
-  set(rvloss_cuda_omp_default ON)
-endif()
+set(rvloss_cuda_omp_default ${rvloss_cuda_omp_found})  # cmake/rvlossCuda.cmake
 option(RVLOSS_CUDA_OMP_TESTS "Build and run the CUDA backend's tests on Thrust's OMP system"
        ${rvloss_cuda_omp_default})
 

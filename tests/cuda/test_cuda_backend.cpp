@@ -15,21 +15,7 @@
 #include <rvloss/rvloss.hpp>
 #include <rvloss/synthetic/scene.hpp>
 #include <string>
-#include <type_traits>
 #include <vector>
-
-// The deprecated forwarding headers at the CUDA backend's old paths (the others are in
-// tests/test_forwarding_headers.cpp).
-#include <rvloss/cuda/config.cuh>
-#include <rvloss/cuda/grid.cuh>
-#include <rvloss/cuda/keys.cuh>
-#include <rvloss/cuda/loss.cuh>
-#include <rvloss/cuda/memory.cuh>
-#include <rvloss/cuda/runoff.cuh>
-#include <rvloss/cuda/votes.cuh>
-
-static_assert(std::is_same<rvloss::cuda::Workspace, rvloss::cuda::DeviceWorkspace>::value,
-              "cuda::Workspace is the deprecated name of cuda::DeviceWorkspace");
 
 #include "../results.hpp"
 #include "../scenes.hpp"

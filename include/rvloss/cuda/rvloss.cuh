@@ -259,6 +259,7 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
     float* free1 = or_scratch(out.free1, ws, 3ull * L1, hold_f1);
     {
       const Grid warped(ws, in.P0, in.F0, L0);
+      RVLOSS_NN_STAGE("backward_nn");
       thrust::for_each(pol, first, first + L1, BackwardNN{warped.view(), in.P1, in.F0, nn, flow1});
     }
     {

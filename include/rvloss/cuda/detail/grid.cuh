@@ -32,6 +32,7 @@
 #include "rvloss/cuda/detail/config.cuh"
 #include "rvloss/cuda/detail/keys.cuh"
 #include "rvloss/cuda/detail/memory.cuh"
+#include "rvloss/cuda/detail/nn_stats.cuh"
 
 namespace rvloss {
 namespace cuda {
@@ -122,7 +123,7 @@ struct GridView {
 
   /// Visits the cells ix0..ix1 of row (iy, iz).
   RVLOSS_HD void scan(const float* q, std::int32_t iz, std::int32_t iy, std::int32_t ix0,
-                      std::int32_t ix1, Best& best) const {
+                      std::int32_t ix1, Best& best, NnTally& tally) const {
     const std::uint64_t last = pack(ix1, iy, iz);
     std::uint64_t b = 0, e = ncells;
     if (rows) {
@@ -131,13 +132,17 @@ struct GridView {
       b = rows[r];
       e = rows[r + 1];
     }
+    ++tally.lookups;
     for (std::uint64_t c = b + lower_bound(cells + b, e - b, pack(ix0, iy, iz));
-         c < e && cells[c] <= last; ++c)
+         c < e && cells[c] <= last; ++c) {
+      ++tally.cells;
+      tally.distances += start[c + 1] - start[c];
       for (std::uint32_t p = start[c]; p < start[c + 1]; ++p) {
         const float dx = fsub(q[0], x[p]), dy = fsub(q[1], y[p]), dz = fsub(q[2], z[p]);
         const float d = fadd(fadd(fmul(dx, dx), fmul(dy, dy)), fmul(dz, dz));
         if (d < best.dist || (d == best.dist && index[p] < best.index)) best = {d, p, index[p]};
       }
+    }
   }
 
   /// Position of the point nearest to (qx, qy, qz); ties go to the smallest original index.
@@ -151,6 +156,7 @@ struct GridView {
       g2 += g * g;
     }
     Best best{::cuda::std::numeric_limits<float>::infinity(), 0xffffffffu, 0xffffffffu};
+    NnTally tally;
     for (std::int32_t r = 0;; ++r) {
       const std::int32_t y0 = c[1] - r < 0 ? 0 : c[1] - r;
       const std::int32_t y1 = c[1] + r >= dims[1] ? dims[1] - 1 : c[1] + r;
@@ -162,10 +168,10 @@ struct GridView {
         for (std::int32_t iy = y0; iy <= y1; ++iy) {
           const bool face = iz == c[2] - r || iz == c[2] + r || iy == c[1] - r || iy == c[1] + r;
           if (face) {
-            scan(q, iz, iy, x0, x1, best);
+            scan(q, iz, iy, x0, x1, best, tally);
           } else {
-            if (c[0] - r >= 0) scan(q, iz, iy, c[0] - r, c[0] - r, best);
-            if (c[0] + r < dims[0]) scan(q, iz, iy, c[0] + r, c[0] + r, best);
+            if (c[0] - r >= 0) scan(q, iz, iy, c[0] - r, c[0] - r, best, tally);
+            if (c[0] + r < dims[0]) scan(q, iz, iy, c[0] + r, c[0] + r, best, tally);
           }
         }
       if (x0 == 0 && y0 == 0 && z0 == 0 && x1 == dims[0] - 1 && y1 == dims[1] - 1 &&
@@ -175,6 +181,7 @@ struct GridView {
       if (best.pos != 0xffffffffu && static_cast<double>(best.dist) < (rh * rh + g2) * (1 - 1e-5))
         break;
     }
+    RVLOSS_NN_COUNT(tally);
     return best.pos;
   }
 };

@@ -109,9 +109,6 @@ class DeviceWorkspace {
   mutable std::mutex mutex_;
 };
 
-/// Deprecated name of DeviceWorkspace (rvloss 0.1), kept for one release.
-using Workspace = DeviceWorkspace;
-
 namespace detail {
 
 /// Thrust execution policy on `ws`'s stream, temporaries from `ws`.

@@ -28,6 +28,7 @@
 #include "rvloss/cuda/detail/grid.cuh"
 #include "rvloss/cuda/detail/keys.cuh"
 #include "rvloss/cuda/detail/memory.cuh"
+#include "rvloss/cuda/detail/nn_stats.cuh"
 #include "rvloss/cuda/detail/votes.cuh"
 
 namespace rvloss {
@@ -244,6 +245,7 @@ inline void runoff(DeviceWorkspace& ws, const float* p, const float* g, const st
   {
     Buffer<Key> keys(ws, n);
     Buffer<std::uint32_t> cluster(ws, n);
+    RVLOSS_NN_STAGE("stage1");
     thrust::for_each(pol, thrust::counting_iterator<std::uint64_t>(0),
                      thrust::counting_iterator<std::uint64_t>(n),
                      GuidedMotion{q, p, g, dc.order.get(), step, keys.get()});
@@ -264,6 +266,7 @@ inline void runoff(DeviceWorkspace& ws, const float* p, const float* g, const st
   {
     Buffer<Key> keys(ws, votes);
     Buffer<std::uint32_t> cluster(ws, votes);
+    RVLOSS_NN_STAGE("stage2");
     thrust::for_each(
         pol, thrust::counting_iterator<std::uint64_t>(0),
         thrust::counting_iterator<std::uint64_t>(votes),
@@ -302,6 +305,7 @@ inline void runoff(DeviceWorkspace& ws, const float* p, const float* g, const st
       top_bins(ws, h, nc, rigid_key.get());
     }
   }
+  RVLOSS_NN_STAGE("free");
   thrust::for_each(
       pol, thrust::counting_iterator<std::uint64_t>(0), thrust::counting_iterator<std::uint64_t>(n),
       RigidAndFree{q, p, dc.order.get(), dc.cluster.get(), rigid_key.get(), step, rigid, free});
