@@ -130,58 +130,65 @@ std::string message_of(Fn&& fn) {
 
 }  // namespace
 
-TEST_CASE("cuda grid: nearest equals brute force (ties to the smallest index, far queries)") {
+TEST_CASE(
+    "cuda grid: nearest equals brute force (ties to the smallest index, far queries, tiny and "
+    "huge coordinates)") {
   namespace d = rvloss::cuda::detail;
   scenes::Rng rng(7);
-  for (int trial = 0; trial < 6; ++trial) {
-    const int n = trial == 0 ? 1 : 50 + 500 * trial;
-    RowsF Q(n, 3);
-    for (int i = 0; i < n; ++i) {
-      // Points on a few planes (a LiDAR-like surface distribution), snapped to a 5 cm lattice
-      // so that equidistant points (ties) are common, plus exact duplicates.
-      const double x = rng.uniform(-30, 30), y = rng.uniform(-30, 30);
-      const double z = trial % 2 ? 0.5 * rng.below(3) : rng.uniform(0, 2);
-      Q.row(i) << float(std::round(x * 20) / 20), float(std::round(y * 20) / 20),
-          float(std::round(z * 20) / 20);
-      if (i > 0 && rng.below(10) == 0) Q.row(i) = Q.row(rng.below(i));
-    }
-    const int nq = 400;
-    RowsF q(nq, 3);
-    for (int t = 0; t < nq; ++t) {
-      const double spread = t % 10 == 0 ? 200 : 35;
-      q.row(t) << float(std::round(rng.uniform(-spread, spread) * 20) / 20),
-          float(std::round(rng.uniform(-spread, spread) * 20) / 20),
-          float(std::round(rng.uniform(-3, 5) * 20) / 20);
-    }
-    std::vector<int> expected(static_cast<std::size_t>(nq));
-    const rvloss::KdTree<float> tree(Q);
-    for (int t = 0; t < nq; ++t) {
-      float best = std::numeric_limits<float>::infinity();
+  // Scales: metres; squared distances below float's normal range (ties by underflow); 1e6.
+  for (const float scale : {1.0f, 1e-18f, 1e6f})
+    for (int trial = 0; trial < 6; ++trial) {
+      CAPTURE(scale);
+      const int n = trial == 0 ? 1 : 50 + 500 * trial;
+      RowsF Q(n, 3);
       for (int i = 0; i < n; ++i) {
-        const float dx = q(t, 0) - Q(i, 0), dy = q(t, 1) - Q(i, 1), dz = q(t, 2) - Q(i, 2);
-        const float dist = dx * dx + dy * dy + dz * dz;
-        if (dist < best) best = dist, expected[static_cast<std::size_t>(t)] = i;
+        // Points on a few planes (a LiDAR-like surface distribution), snapped to a 5 cm lattice
+        // so that equidistant points (ties) are common, plus exact duplicates.
+        const double x = rng.uniform(-30, 30), y = rng.uniform(-30, 30);
+        const double z = trial % 2 ? 0.5 * rng.below(3) : rng.uniform(0, 2);
+        Q.row(i) << float(std::round(x * 20) / 20), float(std::round(y * 20) / 20),
+            float(std::round(z * 20) / 20);
+        if (i > 0 && rng.below(10) == 0) Q.row(i) = Q.row(rng.below(i));
       }
-      REQUIRE(static_cast<int>(tree.nearest(Eigen::Vector3f(q.row(t).transpose()))) ==
-              expected[static_cast<std::size_t>(t)]);
-    }
-    rvloss::cuda::DeviceWorkspace ws;
-    const auto dQ = d::upload(ws, Q.data(), 3 * static_cast<std::size_t>(n));
-    const auto dq = d::upload(ws, q.data(), 3 * static_cast<std::size_t>(nq));
-    // Automatic cells, and fixed ones from finer to much coarser than the spacing.
-    for (const double cell : {0.0, 0.2, 1.0, 25.0}) {
-      const d::Grid grid(ws, dQ.get(), nullptr, static_cast<std::uint64_t>(n), cell);
-      d::Buffer<std::uint32_t> found(ws, static_cast<std::size_t>(nq));
-      thrust::transform(d::policy(ws), thrust::counting_iterator<std::uint64_t>(0),
-                        thrust::counting_iterator<std::uint64_t>(static_cast<std::uint64_t>(nq)),
-                        found.get(), NearestIndex{grid.view(), dq.get()});
-      std::vector<std::uint32_t> got(static_cast<std::size_t>(nq));
-      d::to_host(ws, found.get(), got.size(), got.data());
-      for (int t = 0; t < nq; ++t)
-        REQUIRE(static_cast<int>(got[static_cast<std::size_t>(t)]) ==
+      Q *= scale;
+      const int nq = 400;
+      RowsF q(nq, 3);
+      for (int t = 0; t < nq; ++t) {
+        const double spread = t % 10 == 0 ? 200 : 35;
+        q.row(t) << float(std::round(rng.uniform(-spread, spread) * 20) / 20),
+            float(std::round(rng.uniform(-spread, spread) * 20) / 20),
+            float(std::round(rng.uniform(-3, 5) * 20) / 20);
+      }
+      q *= scale;
+      std::vector<int> expected(static_cast<std::size_t>(nq));
+      const rvloss::KdTree<float> tree(Q);
+      for (int t = 0; t < nq; ++t) {
+        float best = std::numeric_limits<float>::infinity();
+        for (int i = 0; i < n; ++i) {
+          const float dx = q(t, 0) - Q(i, 0), dy = q(t, 1) - Q(i, 1), dz = q(t, 2) - Q(i, 2);
+          const float dist = dx * dx + dy * dy + dz * dz;
+          if (dist < best) best = dist, expected[static_cast<std::size_t>(t)] = i;
+        }
+        REQUIRE(static_cast<int>(tree.nearest(Eigen::Vector3f(q.row(t).transpose()))) ==
                 expected[static_cast<std::size_t>(t)]);
+      }
+      rvloss::cuda::DeviceWorkspace ws;
+      const auto dQ = d::upload(ws, Q.data(), 3 * static_cast<std::size_t>(n));
+      const auto dq = d::upload(ws, q.data(), 3 * static_cast<std::size_t>(nq));
+      // Automatic cells, and fixed ones from finer to much coarser than the spacing.
+      for (const double cell : {0.0, 0.2, 1.0, 25.0}) {
+        const d::Grid grid(ws, dQ.get(), nullptr, static_cast<std::uint64_t>(n), cell * scale);
+        d::Buffer<std::uint32_t> found(ws, static_cast<std::size_t>(nq));
+        thrust::transform(d::policy(ws), thrust::counting_iterator<std::uint64_t>(0),
+                          thrust::counting_iterator<std::uint64_t>(static_cast<std::uint64_t>(nq)),
+                          found.get(), NearestIndex{grid.view(), dq.get()});
+        std::vector<std::uint32_t> got(static_cast<std::size_t>(nq));
+        d::to_host(ws, found.get(), got.size(), got.data());
+        for (int t = 0; t < nq; ++t)
+          REQUIRE(static_cast<int>(got[static_cast<std::size_t>(t)]) ==
+                  expected[static_cast<std::size_t>(t)]);
+      }
     }
-  }
 }
 
 TEST_CASE("cuda keys: packing and quantization equal votes.hpp") {

@@ -1,14 +1,20 @@
 #pragma once
 /// \file cuda/detail/grid.cuh
 /// Exact nearest neighbour on the device: a sparse uniform grid of cubic cells (sorted keys of
-/// the non-empty cells, points in cell order) searched ring by ring around the query's cell.
-/// After ring r every unvisited point is farther than sqrt((r h)^2 + g^2) (h the cell size, g
-/// the query's distance to the grid's box), so the search stops as soon as the best squared
-/// distance is below that bound (with a relative margin covering rounding). Distances are
-/// computed exactly as KdTree computes them and ties go to the smallest original index, so the
-/// answers equal KdTree::nearest bit for bit. Memory is O(#points).
+/// the non-empty cells, points in cell order and, within a cell, by ascending x) searched ring
+/// by ring around the query's cell. After ring r every unvisited point is farther than
+/// sqrt((r h)^2 + g^2) (h the cell size, g the query's distance to the grid's box), so the
+/// search stops as soon as the best squared distance is below that bound (with a relative
+/// margin covering rounding). Rows and cells whose box lies beyond the best distance are skipped
+/// (same margin), and a cell is swept outward from the query's x: a point whose float
+/// (q_x - x)^2 alone exceeds the best distance ends the sweep in that direction, exactly (the
+/// float distance is never below that square). So a query's distance evaluations follow the
+/// points near it, not the cell's occupancy. Distances are computed exactly as KdTree computes
+/// them and ties go to the smallest original index, so the answers equal KdTree::nearest bit for
+/// bit. Memory is O(#points).
 
 #include <thrust/binary_search.h>
+#include <thrust/copy.h>
 #include <thrust/execution_policy.h>
 #include <thrust/fill.h>
 #include <thrust/for_each.h>
@@ -102,6 +108,7 @@ struct GridView {
   double lo[3];          ///< grid origin (the points' minimum), metres
   double h;              ///< cell size, metres
   std::int32_t dims[3];  ///< cells per axis (each < 2^21)
+  double slack;          ///< widening of a cell's box for the rounding of cell(), metres
 
   /// Cell coordinate of `v` on axis `a`, clamped to the grid.
   RVLOSS_HD std::int32_t cell(float v, int a) const {
@@ -121,9 +128,58 @@ struct GridView {
     std::uint32_t pos, index;
   };
 
-  /// Visits the cells ix0..ix1 of row (iy, iz).
+  static constexpr std::uint32_t kNone = 0xffffffffu;
+
+  /// Distance along axis `a` from `v` to cell `i`'s slab (widened by `slack`; the border cells
+  /// are open to the outside), metres.
+  RVLOSS_HD double gap(float v, std::int32_t i, int a) const {
+    const double t = static_cast<double>(v);
+    const double b0 = lo[a] + static_cast<double>(i) * h - slack;
+    const double b1 = lo[a] + static_cast<double>(i + 1) * h + slack;
+    if (i > 0 && t < b0) return b0 - t;
+    if (i < dims[a] - 1 && t > b1) return t - b1;
+    return 0.0;
+  }
+
+  /// Whether every point at squared distance >= `g2` (double, m^2) loses to `best`: with a
+  /// relative margin for the float distance's rounding and an absolute one below float's
+  /// normal range.
+  RVLOSS_HD static bool beyond(double g2, const Best& best) {
+    return best.pos != kNone && g2 * (1 - 1e-5) > static_cast<double>(best.dist) + 1e-36;
+  }
+
+  RVLOSS_HD void visit(const float* q, std::uint32_t p, Best& best) const {
+    const float dx = fsub(q[0], x[p]), dy = fsub(q[1], y[p]), dz = fsub(q[2], z[p]);
+    const float d = fadd(fadd(fmul(dx, dx), fmul(dy, dy)), fmul(dz, dz));
+    if (d < best.dist || (d == best.dist && index[p] < best.index)) best = {d, p, index[p]};
+  }
+
+  /// Visits the points of cell `c` (sorted by x) outward from q's x; a side ends at the first
+  /// point whose squared x offset alone exceeds the best distance.
+  RVLOSS_HD void sweep(const float* q, std::uint64_t c, Best& best, NnTally& tally) const {
+    const std::uint32_t s = start[c], e = start[c + 1];
+    const auto m = static_cast<std::uint32_t>(s + lower_bound(x + s, e - s, q[0]));
+    for (std::uint32_t p = m; p < e; ++p) {
+      const float dx = fsub(q[0], x[p]);
+      if (fmul(dx, dx) > best.dist) break;
+      ++tally.distances;
+      visit(q, p, best);
+    }
+    for (std::uint32_t p = m; p > s; --p) {
+      const float dx = fsub(q[0], x[p - 1]);
+      if (fmul(dx, dx) > best.dist) break;
+      ++tally.distances;
+      visit(q, p - 1, best);
+    }
+  }
+
+  /// Visits the cells ix0..ix1 of row (iy, iz), skipping the row, or a cell, whose box lies
+  /// beyond the best distance.
   RVLOSS_HD void scan(const float* q, std::int32_t iz, std::int32_t iy, std::int32_t ix0,
                       std::int32_t ix1, Best& best, NnTally& tally) const {
+    const double gy = gap(q[1], iy, 1), gz = gap(q[2], iz, 2);
+    const double row2 = gy * gy + gz * gz;
+    if (beyond(row2, best)) return;
     const std::uint64_t last = pack(ix1, iy, iz);
     std::uint64_t b = 0, e = ncells;
     if (rows) {
@@ -135,13 +191,11 @@ struct GridView {
     ++tally.lookups;
     for (std::uint64_t c = b + lower_bound(cells + b, e - b, pack(ix0, iy, iz));
          c < e && cells[c] <= last; ++c) {
+      const auto ix = static_cast<std::int32_t>(cells[c] & ((std::uint64_t{1} << 21) - 1));
+      const double gx = gap(q[0], ix, 0);
+      if (beyond(row2 + gx * gx, best)) continue;
       ++tally.cells;
-      tally.distances += start[c + 1] - start[c];
-      for (std::uint32_t p = start[c]; p < start[c + 1]; ++p) {
-        const float dx = fsub(q[0], x[p]), dy = fsub(q[1], y[p]), dz = fsub(q[2], z[p]);
-        const float d = fadd(fadd(fmul(dx, dx), fmul(dy, dy)), fmul(dz, dz));
-        if (d < best.dist || (d == best.dist && index[p] < best.index)) best = {d, p, index[p]};
-      }
+      sweep(q, c, best, tally);
     }
   }
 
@@ -155,7 +209,7 @@ struct GridView {
       const double g = v < b0 ? b0 - v : (v > b1 ? v - b1 : 0.0);
       g2 += g * g;
     }
-    Best best{::cuda::std::numeric_limits<float>::infinity(), 0xffffffffu, 0xffffffffu};
+    Best best{::cuda::std::numeric_limits<float>::infinity(), kNone, kNone};
     NnTally tally;
     for (std::int32_t r = 0;; ++r) {
       const std::int32_t y0 = c[1] - r < 0 ? 0 : c[1] - r;
@@ -178,7 +232,7 @@ struct GridView {
           z1 == dims[2] - 1)
         break;
       const double rh = static_cast<double>(r) * h;
-      if (best.pos != 0xffffffffu && static_cast<double>(best.dist) < (rh * rh + g2) * (1 - 1e-5))
+      if (best.pos != kNone && static_cast<double>(best.dist) + 1e-36 < (rh * rh + g2) * (1 - 1e-5))
         break;
     }
     RVLOSS_NN_COUNT(tally);
@@ -211,10 +265,13 @@ struct RowOfCell {
   }
 };
 
+/// Cell key of the point order[pos].
 struct CellKey {
   GridView g;
   const float *x, *y, *z;
-  RVLOSS_HD std::uint64_t operator()(std::uint64_t i) const {
+  const std::uint32_t* order;
+  RVLOSS_HD std::uint64_t operator()(std::uint64_t pos) const {
+    const std::uint32_t i = order[pos];
     return GridView::pack(g.cell(x[i], 0), g.cell(y[i], 1), g.cell(z[i], 2));
   }
 };
@@ -250,6 +307,14 @@ class Grid {
       h = std::cbrt(vol / static_cast<double>(n));
     }
     Buffer<std::uint64_t> keys(ws, n);
+    // Points by ascending x (ties by index); the stable sorts by cell keep that order in a cell.
+    Buffer<std::uint32_t> by_x(ws, n);
+    {
+      Buffer<float> xs(ws, n);
+      thrust::copy_n(pol, ux.get(), n, xs.get());
+      thrust::sequence(pol, by_x.get(), by_x.get() + n);
+      thrust::stable_sort_by_key(pol, xs.get(), xs.get() + n, by_x.get());
+    }
     std::uint64_t ncells = 0;
     // Points on surfaces fill few cells of a volume-sized grid: resize the cells (occupancy
     // goes as h^2 on a surface) until the non-empty ones hold about 3 points, where a query's
@@ -260,8 +325,9 @@ class Grid {
         const double cells = emax > 0 ? std::floor(ext[a] / h) + 1 : 1;
         g.dims[a] = static_cast<std::int32_t>(std::min(cells, double((1 << 21) - 1)));
       }
-      thrust::transform(pol, first, last, keys.get(), CellKey{g, ux.get(), uy.get(), uz.get()});
-      thrust::sequence(pol, index_.get(), index_.get() + n);
+      thrust::transform(pol, first, last, keys.get(),
+                        CellKey{g, ux.get(), uy.get(), uz.get(), by_x.get()});
+      thrust::copy_n(pol, by_x.get(), n, index_.get());
       thrust::stable_sort_by_key(pol, keys.get(), keys.get() + n, index_.get());
       const auto ends = thrust::reduce_by_key(pol, keys.get(), keys.get() + n,
                                               thrust::constant_iterator<std::uint32_t>(1),
@@ -273,6 +339,9 @@ class Grid {
         break;
       h *= std::sqrt(3.0 / occupancy);
     }
+    double reach = emax + h;
+    for (int a = 0; a < 3; ++a) reach = std::max(reach, std::abs(g.lo[a]) + emax + h);
+    g.slack = 1e-9 * reach;
     thrust::fill_n(pol, start_.get() + ncells, 1, 0u);
     thrust::exclusive_scan(pol, start_.get(), start_.get() + ncells + 1, start_.get());
     thrust::gather(pol, index_.get(), index_.get() + n, ux.get(), x_.get());
