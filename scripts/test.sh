@@ -58,7 +58,8 @@ if [ "${1:-}" != "--sanitize" ]; then
   echo "test: installing the Python package into $(dirname "$(dirname "$vpy")")"
   CMAKE_BUILD_PARALLEL_LEVEL=$(nproc) "$vpy" -m pip install --quiet --disable-pip-version-check \
     --no-build-isolation --no-deps --config-settings=build-dir="$root/build/python" \
-    --config-settings=cmake.define.RVLOSS_WERROR=ON "$root"
+    --config-settings=cmake.define.RVLOSS_WERROR=ON \
+    --config-settings=cmake.define.RVLOSS_CUDA_OMP_MODULE=AUTO "$root"  # rvloss._cuda_omp: tests
   (cd "$root" && RVLOSS_TOOLS_DIR="$build/tests" "$vpy" -m pytest -q python/tests)
 
   # Formatting and lint: ruff (pyproject.toml's rules) and .clang-format on the tracked sources.

@@ -40,7 +40,7 @@ import torch
 from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
-from . import _core
+from . import _core, _device
 
 __all__ = ["PseudoLabels", "RVLoss", "pseudo_label_loss", "rvloss"]
 
@@ -472,6 +472,8 @@ _TERMS = ("rigid0", "free0", "rigid1", "free1")
 
 
 def _run(samples: Sequence[_Sample], batched: bool, opts: dict, workspaces=None):
+    if _device.routes(samples):  # CUDA tensors and the CUDA module built: vote on the device
+        return _device.run(samples, batched, opts)
     voted = _vote_all(samples, opts, workspaces)
     losses, terms = [], []
     for s, v in zip(samples, voted):

@@ -128,14 +128,14 @@ struct RowNotFinite {
   }
 };
 
-/// Checks a device cloud: not null, 1 <= n < 2^31 rows, finite.
+/// Checks a device cloud: 1 <= n < 2^31 rows (`source_rows`), not null, finite.
 inline void check_device_cloud(DeviceWorkspace& ws, const float* p, std::int64_t n,
                                const char* name, bool source_rows = true) {
-  rvloss::detail::require(p != nullptr, name, "is a null pointer");
   if (source_rows) {
     rvloss::detail::require(n > 0, name, "is empty");
     rvloss::detail::require(n < (std::int64_t{1} << 31), name, "too many points: ", n);
   }
+  rvloss::detail::require(p != nullptr, name, "is a null pointer");
   const thrust::counting_iterator<std::uint64_t> first(0);
   const auto bad =
       thrust::find_if(policy(ws), first, first + static_cast<std::uint64_t>(n), RowNotFinite{p});
