@@ -78,7 +78,7 @@ if [ $python_on = ON ]; then
   cp -r "$root/python/rvloss" "$pkg/"
   cp "$build"/python/_core.*.so "$build"/python/_cuda.*.so "$pkg/rvloss/"
   echo "== Python parity tests on the GPU (tests/cuda/test_torch_gpu.py)"
-  (cd "$root" && PYTHONPATH="$pkg" "$py" -m pytest -q -p no:cacheprovider \
+  (cd "$root" && PYTHONPATH="$pkg" RVLOSS_SHARED_DIR="$shared" "$py" -m pytest -q -p no:cacheprovider \
     --rootdir "$root/tests/cuda" tests/cuda/test_torch_gpu.py) || status=$?
 fi
 

@@ -8,6 +8,7 @@ stream, and bad inputs refused with the host path's messages.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -26,7 +27,11 @@ if not torch.cuda.is_available():
 if not _device.available():
     pytest.fail(f"rvloss._cuda is not built: {_device._cuda_error}", pytrace=False)
 cuda = _device._cuda_module()
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "av2-demo"
+SHARED = (
+    Path(os.environ.get("RVLOSS_SHARED_DIR", Path(__file__).resolve().parents[3] / "shared"))
+    / "data"
+    / "av2-demo"
+)
 
 
 def pair(n, seed):
