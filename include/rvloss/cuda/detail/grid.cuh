@@ -317,8 +317,10 @@ class Grid {
     }
     std::uint64_t ncells = 0;
     // Points on surfaces fill few cells of a volume-sized grid: resize the cells (occupancy
-    // goes as h^2 on a surface) until the non-empty ones hold about 3 points, where a query's
-    // cost (row lookups, binary-search probes and distances) was lowest on av2-demo.
+    // goes as h^2 on a surface) until the non-empty ones hold about 8 points. With the sweep,
+    // smaller cells cost row lookups, larger ones distances (rvloss_cuda_nn_counters on
+    // av2-demo, per search: about 3 points 10.5 distances and 25.0 row lookups, 8: 18.6 and
+    // 5.7, 16: 24.0 and 4.2).
     for (int round = 0;; ++round) {
       g.h = h = std::max(h, h_min);
       for (int a = 0; a < 3; ++a) {
@@ -334,10 +336,10 @@ class Grid {
                                               cells_.get(), start_.get());
       ncells = static_cast<std::uint64_t>(ends.first - cells_.get());
       const double occupancy = static_cast<double>(n) / static_cast<double>(ncells);
-      if (cell > 0 || round == 3 || (occupancy >= 2 && occupancy <= 4.5) ||
-          (occupancy > 4.5 && h <= h_min))
+      if (cell > 0 || round == 3 || (occupancy >= 5.5 && occupancy <= 12) ||
+          (occupancy > 12 && h <= h_min))
         break;
-      h *= std::sqrt(3.0 / occupancy);
+      h *= std::sqrt(8.0 / occupancy);
     }
     double reach = emax + h;
     for (int a = 0; a < 3; ++a) reach = std::max(reach, std::abs(g.lo[a]) + emax + h);
