@@ -128,14 +128,14 @@ struct RowNotFinite {
   }
 };
 
-/// Checks a device cloud: not null, 1 <= n < 2^31 rows, finite.
+/// Checks a device cloud: 1 <= n < 2^31 rows (`source_rows`), not null, finite.
 inline void check_device_cloud(DeviceWorkspace& ws, const float* p, std::int64_t n,
                                const char* name, bool source_rows = true) {
-  rvloss::detail::require(p != nullptr, name, "is a null pointer");
   if (source_rows) {
     rvloss::detail::require(n > 0, name, "is empty");
     rvloss::detail::require(n < (std::int64_t{1} << 31), name, "too many points: ", n);
   }
+  rvloss::detail::require(p != nullptr, name, "is a null pointer");
   const thrust::counting_iterator<std::uint64_t> first(0);
   const auto bad =
       thrust::find_if(policy(ws), first, first + static_cast<std::uint64_t>(n), RowNotFinite{p});
@@ -259,6 +259,7 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
     float* free1 = or_scratch(out.free1, ws, 3ull * L1, hold_f1);
     {
       const Grid warped(ws, in.P0, in.F0, L0);
+      RVLOSS_NN_STAGE("backward_nn");
       thrust::for_each(pol, first, first + L1, BackwardNN{warped.view(), in.P1, in.F0, nn, flow1});
     }
     {
