@@ -4,11 +4,10 @@ set(RVLOSS_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH
     "Folder with the project's shared data (spec/, data/av2-demo/)")
 
 # One binary; the sources mirror include/rvloss/ (tests/<folder>/test_*.cpp), the loss core's at
-# the top. test_forwarding_headers.cpp includes every deprecated header at an old path.
+# the top.
 add_executable(rvloss_tests
   test_main.cpp
   test_compute.cpp
-  test_forwarding_headers.cpp
   test_refine.cpp
   test_reliability.cpp
   test_workspace.cpp

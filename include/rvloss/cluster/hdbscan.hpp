@@ -94,9 +94,6 @@ struct HdbscanOptions {
   }
 };
 
-/// Deprecated name of HdbscanOptions (rvloss 0.1), kept for one release.
-using HdbscanParams = HdbscanOptions;
-
 /// The condensed tree in the package's layout: one row per edge, `parent` and `child` are node
 /// ids (points 0..#P-1, clusters from #P; the root is #P), `lambda` is 1 / distance at which
 /// the child leaves the parent (inf at distance 0), `child_size` the child's number of points.

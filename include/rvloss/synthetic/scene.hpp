@@ -85,9 +85,6 @@ struct SceneOptions {
   double max_yaw_rate = 0.3;
 };
 
-/// Deprecated name of SceneOptions (rvloss 0.1), kept for one release.
-using SceneParams = SceneOptions;
-
 /// Kind of a scene object.
 enum class ObjectKind { kCar, kTruck, kWall, kBuilding, kPole };
 

@@ -36,9 +36,6 @@ struct VoteOptions {
   int k;        ///< stage-1 candidates (>= 1)
 };
 
-/// Deprecated name of VoteOptions (rvloss 0.1), kept for one release.
-using VoteParams = VoteOptions;
-
 /// The paper's and docs/semantics.md's voting: fixed `opt.voting_step` and `opt.k` for every
 /// cluster, sorted-key votes, 3 x 3 peak suppression.
 struct DefaultPolicy {

@@ -1,3 +1,0 @@
-#pragma once
-// Deprecated forwarding header, kept for one release: include "rvloss/vote/policy.hpp".
-#include "rvloss/vote/policy.hpp"
