@@ -28,12 +28,35 @@ target_include_directories(rvloss INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SO
 target_compile_features(rvloss INTERFACE cxx_std_17)
 target_link_libraries(rvloss INTERFACE Eigen3::Eigen nanoflann::nanoflann Threads::Threads)
 
+# The tools beside the loss (tools/include/rvloss: io/, eval/, viz/, synthetic/), header-only
+# too: the examples, tests, benchmarks and Python bindings use them; a consumer of the loss may
+# ignore them (find_package(rvloss COMPONENTS tools) asks for them).
+add_library(rvloss_tools INTERFACE)
+add_library(rvloss::tools ALIAS rvloss_tools)
+set_target_properties(rvloss_tools PROPERTIES EXPORT_NAME tools)
+target_include_directories(rvloss_tools
+                           INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/tools/include>
+                                     $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(rvloss_tools INTERFACE rvloss::rvloss)
+# io/png.hpp compiles stb_image_write (Debian: libstb-dev) into its users: a header, no library.
+find_path(RVLOSS_STB_INCLUDE_DIR stb_image_write.h PATH_SUFFIXES stb)
+if(RVLOSS_STB_INCLUDE_DIR)
+  target_include_directories(rvloss_tools SYSTEM
+                             INTERFACE $<BUILD_INTERFACE:${RVLOSS_STB_INCLUDE_DIR}>)
+elseif(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_EXAMPLES OR RVLOSS_BUILD_FUZZERS)
+  message(FATAL_ERROR "rvloss: stb_image_write.h not found (Debian: libstb-dev); io/png.hpp, "
+                      "the tests and the examples need it")
+endif()
+
 if(RVLOSS_INSTALL)
   include(CMakePackageConfigHelpers)
   install(DIRECTORY include/rvloss DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
   install(TARGETS rvloss EXPORT rvlossTargets)
   set(RVLOSS_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/rvloss)
   install(EXPORT rvlossTargets NAMESPACE rvloss:: DESTINATION ${RVLOSS_CMAKE_DIR})
+  install(DIRECTORY tools/include/rvloss DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(TARGETS rvloss_tools EXPORT rvlossToolsTargets)
+  install(EXPORT rvlossToolsTargets NAMESPACE rvloss:: DESTINATION ${RVLOSS_CMAKE_DIR})
   configure_package_config_file(cmake/rvlossConfig.cmake.in
                                 ${CMAKE_CURRENT_BINARY_DIR}/rvlossConfig.cmake
                                 INSTALL_DESTINATION ${RVLOSS_CMAKE_DIR})

@@ -1,21 +1,21 @@
-# Examples build against the rvloss::rvloss target only: from the parent project, or from an
-# installed package when this folder is configured on its own.
+# Examples build against the rvloss::tools target only (the loss and its tools): from the parent
+# project, or from an installed package when this folder is configured on its own.
 cmake_minimum_required(VERSION 3.21)
 if(PROJECT_IS_TOP_LEVEL OR NOT DEFINED PROJECT_NAME)
   project(rvloss_examples LANGUAGES CXX)
 endif()
-if(NOT TARGET rvloss::rvloss)
-  find_package(rvloss REQUIRED)
+if(NOT TARGET rvloss::tools)
+  find_package(rvloss REQUIRED COMPONENTS tools)
 endif()
 
 add_executable(rvloss_demo demo/main.cpp)
-target_link_libraries(rvloss_demo PRIVATE rvloss::rvloss)
+target_link_libraries(rvloss_demo PRIVATE rvloss::tools)
 if(COMMAND rvloss_warnings)
   rvloss_warnings(rvloss_demo)
 endif()
 
 add_executable(rvloss_train train/main.cpp)
-target_link_libraries(rvloss_train PRIVATE rvloss::rvloss)
+target_link_libraries(rvloss_train PRIVATE rvloss::tools)
 if(COMMAND rvloss_warnings)
   rvloss_warnings(rvloss_train)
 endif()
@@ -52,7 +52,7 @@ endif()
 
 add_executable(rvloss_refine refine/main.cpp)
 set_target_properties(rvloss_refine PROPERTIES OUTPUT_NAME rvloss-refine)
-target_link_libraries(rvloss_refine PRIVATE rvloss::rvloss)
+target_link_libraries(rvloss_refine PRIVATE rvloss::tools)
 if(COMMAND rvloss_warnings)
   rvloss_warnings(rvloss_refine)
 endif()

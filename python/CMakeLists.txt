@@ -17,7 +17,7 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/metrics.cpp
   src/errors.cpp
   src/common.cpp)
-target_link_libraries(_core PRIVATE rvloss::rvloss)
+target_link_libraries(_core PRIVATE rvloss::tools)
 # nanobind's headers are not ours: no project warnings from them.
 get_target_property(nanobind_includes nanobind-static INTERFACE_INCLUDE_DIRECTORIES)
 set_target_properties(nanobind-static PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES

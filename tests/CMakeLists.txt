@@ -31,7 +31,7 @@ add_executable(rvloss_tests
   vote/test_selection.cpp
   vote/test_votes.cpp)
 target_include_directories(rvloss_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # oracle.hpp, ...
-target_link_libraries(rvloss_tests PRIVATE rvloss::rvloss doctest::doctest)
+target_link_libraries(rvloss_tests PRIVATE rvloss::tools doctest::doctest)
 target_compile_definitions(rvloss_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
 rvloss_warnings(rvloss_tests)
 
@@ -42,7 +42,7 @@ doctest_discover_tests(rvloss_tests)
 # rvloss::hdbscan with the Python hdbscan package.
 foreach(tool rvloss_dump hdbscan_dump)
   add_executable(${tool} tools/${tool}.cpp)
-  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  target_link_libraries(${tool} PRIVATE rvloss::tools)
   rvloss_warnings(${tool})
 endforeach()
 find_package(Python3 COMPONENTS Interpreter)
@@ -62,7 +62,7 @@ endif()
 # when the package cannot be imported.
 foreach(tool metrics_dump scene_dump cluster_report)  # scene_dump, cluster_report: scripts/results.py
   add_executable(${tool} tools/${tool}.cpp)
-  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  target_link_libraries(${tool} PRIVATE rvloss::tools)
   rvloss_warnings(${tool})
 endforeach()
 # The evaluator runs with numpy 2 (scripts/setup.sh: build/venv-eval), the main venv with numpy 1.
@@ -83,7 +83,7 @@ endif()
 
 # rvloss::png against Python's zlib (inflate, CRC-32, Adler-32).
 add_executable(png_write tools/png_write.cpp)
-target_link_libraries(png_write PRIVATE rvloss::rvloss)
+target_link_libraries(png_write PRIVATE rvloss::tools)
 rvloss_warnings(png_write)
 if(Python3_FOUND)
   add_test(NAME png_zlib_check
@@ -147,6 +147,6 @@ endif()
 
 # The examples' command-line parser (examples/common/cli.hpp) and rvloss-refine's options.
 add_executable(cli_tests test_cli.cpp)
-target_link_libraries(cli_tests PRIVATE rvloss::rvloss doctest::doctest)
+target_link_libraries(cli_tests PRIVATE rvloss::tools doctest::doctest)
 rvloss_warnings(cli_tests)
 doctest_discover_tests(cli_tests)

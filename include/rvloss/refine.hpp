@@ -8,6 +8,7 @@
 #include "rvloss/ann/kdtree.hpp"
 #include "rvloss/ann/spatial_order.hpp"
 #include "rvloss/options.hpp"
+#include "rvloss/points/inputs.hpp"
 #include "rvloss/points/traits.hpp"
 #include "rvloss/result.hpp"
 #include "rvloss/vote/grf.hpp"

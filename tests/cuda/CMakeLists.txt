@@ -28,7 +28,7 @@ if(RVLOSS_CUDA_OMP_TESTS)
   target_compile_definitions(rvloss_cuda_omp_tests PRIVATE
                              THRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP
                              RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
-  target_link_libraries(rvloss_cuda_omp_tests PRIVATE rvloss::rvloss doctest::doctest
+  target_link_libraries(rvloss_cuda_omp_tests PRIVATE rvloss::tools doctest::doctest
                                                       OpenMP::OpenMP_CXX)
   rvloss_warnings(rvloss_cuda_omp_tests)
   # Thrust's generic algorithms assign single elements through thrust::reference, which binds
@@ -59,7 +59,7 @@ if(RVLOSS_CUDA)
 
   add_executable(rvloss_cuda_tests ../test_main.cpp test_cuda_backend.cu)
   target_compile_definitions(rvloss_cuda_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
-  target_link_libraries(rvloss_cuda_tests PRIVATE rvloss::cuda doctest::doctest)
+  target_link_libraries(rvloss_cuda_tests PRIVATE rvloss::cuda rvloss::tools doctest::doctest)
   target_compile_options(rvloss_cuda_tests PRIVATE ${rvloss_nvcc_strict})
   # Both nvcc builds as one target: make builds the goals of one command line one after the
   # other, the sources of one goal in parallel (scripts/cuda_compile_check.sh).
