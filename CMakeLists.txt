@@ -43,7 +43,7 @@ find_path(RVLOSS_STB_INCLUDE_DIR stb_image_write.h PATH_SUFFIXES stb)
 if(RVLOSS_STB_INCLUDE_DIR)
   target_include_directories(rvloss_tools SYSTEM
                              INTERFACE $<BUILD_INTERFACE:${RVLOSS_STB_INCLUDE_DIR}>)
-elseif(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_EXAMPLES OR RVLOSS_BUILD_FUZZERS)
+elseif(RVLOSS_BUILD_TESTS OR RVLOSS_BUILD_EXAMPLES)
   message(FATAL_ERROR "rvloss: stb_image_write.h not found (Debian: libstb-dev); io/png.hpp, "
                       "the tests and the examples need it")
 endif()

@@ -8,17 +8,14 @@ if(NOT TARGET rvloss::tools)
   find_package(rvloss REQUIRED COMPONENTS tools)
 endif()
 
-add_executable(rvloss_demo demo/main.cpp)
-target_link_libraries(rvloss_demo PRIVATE rvloss::tools)
-if(COMMAND rvloss_warnings)
-  rvloss_warnings(rvloss_demo)
-endif()
-
-add_executable(rvloss_train train/main.cpp)
-target_link_libraries(rvloss_train PRIVATE rvloss::tools)
-if(COMMAND rvloss_warnings)
-  rvloss_warnings(rvloss_train)
-endif()
+find_package(CLI11 CONFIG REQUIRED)  # the command lines (Debian: libcli11-dev)
+foreach(tool demo train)
+  add_executable(rvloss_${tool} ${tool}/main.cpp)
+  target_link_libraries(rvloss_${tool} PRIVATE rvloss::tools CLI11::CLI11)
+  if(COMMAND rvloss_warnings)
+    rvloss_warnings(rvloss_${tool})
+  endif()
+endforeach()
 if(RVLOSS_BUILD_TESTS)
   # A newcomer's first run: --help prints the options with their defaults and exits 0; the
   # demo's table says what its numbers are; on av2-demo it points at the static-error analysis.
@@ -26,16 +23,18 @@ if(RVLOSS_BUILD_TESTS)
   foreach(tool demo train)
     add_test(NAME ${tool}_help
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--help" -DRC=0
-                     "-DMATCH=usage: rvloss_${tool}@@--threads T .*default 0" -P ${expect})
-    # A bad value: one line naming the option and pointing at --help, exit 2 (common/cli.hpp).
+                     "-DMATCH=Usage: rvloss_${tool}@@--threads INT:NONNEGATIVE=0 +worker threads"
+                     -P ${expect})
+    # A bad value: a message naming the option and pointing at --help, exit 2.
     add_test(NAME ${tool}_bad_value
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--k@@2.5" -DRC=2
-                     "-DMATCH=^rvloss_${tool}: usage: --k needs an integer in .-2147483648, 2147483647., got '2.5' .--help for the options.\n$"
-                     "-DNO_MATCH=usage: rvloss_" -P ${expect})
+                     "-DMATCH=Could not convert: --k = 2.5@@Run with --help"
+                     "-DNO_MATCH=Usage: rvloss_" -P ${expect})
   endforeach()
   add_test(NAME demo_synthetic
-           COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_demo>@@--threads@@2" -DRC=0
-                   "-DMATCH=against the ground truth.*metres, lower is better@@dynamic: the [0-9]+ points whose ground-truth motion is >= 0.05 m/frame@@F0:   the guidance, the predicted flow@@0.7 x ground truth [+] Gaussian noise of 0.08 m@@T0'': the rigid pseudo label@@F0'': the free-form pseudo label"
+           COMMAND ${CMAKE_COMMAND}
+                   "-DCOMMAND=$<TARGET_FILE:rvloss_demo>@@--threads@@2@@--png@@${CMAKE_CURRENT_BINARY_DIR}/demo.png"
+                   -DRC=0 "-DMATCH=wrote .*demo.png .bird's-eye view@@against the ground truth.*metres, lower is better@@dynamic: the [0-9]+ points whose ground-truth motion is >= 0.05 m/frame@@F0:   the guidance, the predicted flow@@0.7 x ground truth [+] Gaussian noise of 0.08 m@@T0'': the rigid pseudo label@@F0'': the free-form pseudo label"
                    "-DNO_MATCH=docs/results.md" -P ${expect})
   if(RVLOSS_SHARED_DIR AND EXISTS ${RVLOSS_SHARED_DIR}/data/av2-demo/pc0.npy)
     add_test(NAME demo_av2
@@ -48,19 +47,4 @@ if(RVLOSS_BUILD_TESTS)
   # and the dynamic EPE by 60% (observed: 64% and 80%, see docs/training.md).
   add_test(NAME train_loss_decreases
            COMMAND rvloss_train --iterations 20 --threads 2 --check-decrease 0.5 --check-epe 0.6)
-endif()
-
-add_executable(rvloss_refine refine/main.cpp)
-set_target_properties(rvloss_refine PROPERTIES OUTPUT_NAME rvloss-refine)
-target_link_libraries(rvloss_refine PRIVATE rvloss::tools)
-if(COMMAND rvloss_warnings)
-  rvloss_warnings(rvloss_refine)
-endif()
-if(RVLOSS_BUILD_TESTS)
-  find_package(Python3 COMPONENTS Interpreter)
-  if(Python3_FOUND)
-    add_test(NAME refine_cli
-             COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/../tests/tools/refine_cli_test.py
-                     --tool $<TARGET_FILE:rvloss_refine> --work ${CMAKE_CURRENT_BINARY_DIR}/refine_cli)
-  endif()
 endif()

@@ -7,13 +7,13 @@
 #
 #   scripts/fuzz.sh [SECONDS]    # scripts/fuzz.sh 1800: 30 minutes per target (docs/fuzzing.md)
 #
-# RVLOSS_FUZZ_JOBS=N runs N targets at a time (default: the number of cores, at most 4);
+# RVLOSS_FUZZ_JOBS=N runs N targets at a time (default: the number of cores, at most 3, one per target);
 # RVLOSS_FUZZ_TARGETS="npy compute" runs only those. Installs clang and libFuzzer when missing.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 seconds=${1:-60}
-targets=(${RVLOSS_FUZZ_TARGETS:-npy compute cluster refine_args})
-jobs=${RVLOSS_FUZZ_JOBS:-$(($(nproc) < 4 ? $(nproc) : 4))}
+targets=(${RVLOSS_FUZZ_TARGETS:-npy compute cluster})
+jobs=${RVLOSS_FUZZ_JOBS:-$(($(nproc) < 3 ? $(nproc) : 3))}
 
 # --- clang + libFuzzer (Debian: clang, libclang-rt-14-dev) and the library's own packages ---
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
@@ -33,7 +33,7 @@ start=$(date +%s)
 cmake -S "$root" -B "$build" -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE= \
   -DRVLOSS_BUILD_TESTS=OFF -DRVLOSS_BUILD_BENCH=OFF -DRVLOSS_BUILD_EXAMPLES=OFF \
   -DRVLOSS_INSTALL=OFF -DRVLOSS_BUILD_FUZZERS=ON -DRVLOSS_WERROR=ON >/dev/null
-cmake --build "$build" -j "$(nproc)"  # the four fuzz_<target> and fuzz_seeds
+cmake --build "$build" -j "$(nproc)"  # the three fuzz_<target> and fuzz_seeds
 "$build/tests/fuzz/fuzz_seeds" "$build/seeds" >/dev/null
 echo "fuzz: built in $(($(date +%s) - start)) s; running ${targets[*]} for $seconds s each," \
   "$jobs at a time"

@@ -1,22 +1,25 @@
 #!/usr/bin/env bash
 # Installs what rvloss needs on Debian/Ubuntu when it is missing: the compiler tool chain,
-# Eigen, nanoflann, doctest, Google Benchmark (Debian packages) and a Python venv (build/venv)
+# Eigen, nanoflann (the loss), stb and CLI11 (the tools' PNG writer, the examples' command
+# lines), doctest, Google Benchmark (Debian packages) and a Python venv (build/venv)
 # with everything the Python package, its tests and the parity tests need.
 # Run by demo.sh and test.sh; safe to run again.
 set -euo pipefail
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
-
-packages=(cmake g++ make libeigen3-dev libnanoflann-dev doctest-dev libbenchmark-dev python3)
-missing=()
-for p in "${packages[@]}"; do
-  dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
-done
-if [ "${#missing[@]}" -gt 0 ]; then
+apt_missing() {  # apt_missing PACKAGE...: installs those that dpkg does not know
+  local p missing=()
+  for p in "$@"; do
+    dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
+  done
+  [ "${#missing[@]}" -gt 0 ] || return 0
   echo "setup: installing ${missing[*]}"
   as_root apt-get update -qq
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
-fi
+}
+
+apt_missing cmake g++ make libeigen3-dev libnanoflann-dev libstb-dev libcli11-dev doctest-dev \
+  libbenchmark-dev python3
 
 # Python: Debian's python3 with a venv under build/ (never pip into the system Python). The venv
 # sees Debian's site packages (--system-site-packages): numpy 1.24, torch 1.13 (built against
@@ -34,15 +37,7 @@ py_packages=(python3-dev python3-venv python3-numpy python3-torch python3-h5py
 if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ]; then
   py_packages+=(libegl1 libgl1 libusb-1.0-0)  # shared libraries open3d loads
 fi
-missing=()
-for p in "${py_packages[@]}"; do
-  dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
-done
-if [ "${#missing[@]}" -gt 0 ]; then
-  echo "setup: installing ${missing[*]}"
-  as_root apt-get update -qq
-  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
-fi
+apt_missing "${py_packages[@]}"
 
 if ! "$venv/bin/python" -c "import sys" 2>/dev/null; then
   echo "setup: creating the venv $venv"

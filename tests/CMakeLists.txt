@@ -60,7 +60,8 @@ endif()
 
 # rvloss::metrics against the official AV2 evaluator (bucketed-scene-flow-eval); SKIP (77)
 # when the package cannot be imported.
-foreach(tool metrics_dump scene_dump cluster_report)  # scene_dump, cluster_report: scripts/results.py
+# scene_dump, cluster_report, png_frame: experiments/results.py
+foreach(tool metrics_dump scene_dump cluster_report png_frame)
   add_executable(${tool} tools/${tool}.cpp)
   target_link_libraries(${tool} PRIVATE rvloss::tools)
   rvloss_warnings(${tool})
@@ -144,9 +145,3 @@ option(RVLOSS_FUZZ_REPLAY "Replay the fuzz seeds and regression inputs in ctest"
 if(RVLOSS_FUZZ_REPLAY)
   add_subdirectory(fuzz)
 endif()
-
-# The examples' command-line parser (examples/common/cli.hpp) and rvloss-refine's options.
-add_executable(cli_tests test_cli.cpp)
-target_link_libraries(cli_tests PRIVATE rvloss::tools doctest::doctest)
-rvloss_warnings(cli_tests)
-doctest_discover_tests(cli_tests)

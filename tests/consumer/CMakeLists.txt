@@ -22,3 +22,12 @@ add_executable(consumer main.cpp include_only.cpp)
 target_link_libraries(consumer PRIVATE rvloss::rvloss)
 enable_testing()
 add_test(NAME consumer COMMAND consumer)
+
+# The tools as the installed package's component (rvloss::tools, with stb_image_write found by
+# rvlossConfig.cmake).
+if(RVLOSS_CONSUME STREQUAL "package")
+  find_package(rvloss 0.1 REQUIRED COMPONENTS tools)
+  add_executable(consumer_tools tools.cpp)
+  target_link_libraries(consumer_tools PRIVATE rvloss::tools)
+  add_test(NAME consumer_tools COMMAND consumer_tools ${CMAKE_CURRENT_BINARY_DIR}/consumer)
+endif()

@@ -2,7 +2,7 @@
 # (every target's entry function over files) build with any compiler, and ctest replays the
 # seeds and the committed regression inputs on every build; the libFuzzer executables
 # fuzz_<target> need clang (RVLOSS_BUILD_FUZZERS, scripts/fuzz.sh).
-set(rvloss_fuzz_targets npy compute cluster refine_args)
+set(rvloss_fuzz_targets npy compute cluster)
 
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE rvloss::tools)

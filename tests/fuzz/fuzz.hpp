@@ -22,7 +22,6 @@ namespace rvloss_fuzz {
 int npy_one(const std::uint8_t* data, std::size_t size);
 int compute_one(const std::uint8_t* data, std::size_t size);
 int cluster_one(const std::uint8_t* data, std::size_t size);
-int refine_args_one(const std::uint8_t* data, std::size_t size);
 
 /// A broken invariant: prints it and aborts (a finding for libFuzzer, a failure for the replay).
 [[noreturn]] inline void fail(const char* what, const std::string& detail = "") {

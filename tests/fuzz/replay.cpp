@@ -1,5 +1,5 @@
 // fuzz_replay TARGET PATH...: runs the entry function of fuzz target TARGET (npy, compute,
-// cluster, refine_args) over every file named, or found below a folder named (in name
+// cluster) over every file named, or found below a folder named (in name
 // order), without libFuzzer, so that any compiler replays the seed and regression corpora.
 // Exits 0 when every input ran; a broken invariant aborts with its message.
 
@@ -23,13 +23,12 @@ int main(int argc, char** argv) {
     Entry entry;
   } targets[] = {{"npy", rvloss_fuzz::npy_one},
                  {"compute", rvloss_fuzz::compute_one},
-                 {"cluster", rvloss_fuzz::cluster_one},
-                 {"refine_args", rvloss_fuzz::refine_args_one}};
+                 {"cluster", rvloss_fuzz::cluster_one}};
   Entry entry = nullptr;
   for (const auto& t : targets)
     if (argc > 1 && std::strcmp(argv[1], t.name) == 0) entry = t.entry;
   if (!entry) {
-    std::fprintf(stderr, "usage: fuzz_replay npy|compute|cluster|refine_args PATH...\n");
+    std::fprintf(stderr, "usage: fuzz_replay npy|compute|cluster PATH...\n");
     return 2;
   }
   std::vector<fs::path> files;

@@ -1,8 +1,8 @@
 // fuzz_seeds DIR: writes the seed corpora of the fuzz targets to DIR/<target>/, encoded with the
 // targets' own decoders (fuzz.hpp): .npy files of every dtype, version and a few broken ones;
-// small scenes for compute (a moving box, duplicates, the magnitudes of issue 16's findings);
-// clusters for hdbscan/dbscan; command lines of rvloss-refine. Generated at build time rather
-// than committed (scripts/fuzz.sh, ctest fuzz_seeds).
+// small scenes for compute (a moving box, duplicates, extreme magnitudes);
+// clusters for hdbscan/dbscan. Generated at build time rather than committed (scripts/fuzz.sh,
+// ctest fuzz_seeds).
 
 #include <array>
 #include <cmath>
@@ -220,30 +220,6 @@ void cluster_seeds(const fs::path& dir) {
   emit(false, {{0, 0, 0}, {1e-300, 0, 0}, {0, 0, 0.25}}, {6, 7, 0, 0, 4, 8, 251, 0});
 }
 
-void refine_args_seeds(const fs::path& dir) {
-  const std::vector<std::vector<std::string>> lines = {
-      {"--source", "a/pc0.npy", "--target", "a/pc1.npy", "--flow", "a/estimate0.npy", "--out",
-       "out", "--k", "5", "--step", "0.02", "--cluster", "dbscan", "--eps", "0.4"},
-      {"--dir", "frame0", "--dir", "frame1", "--out", "o", "--json", "m.json", "--png", "m.png",
-       "--threads", "2", "--metrics", "opensceneflow", "--single-stage", "--quiet"},
-      {"--list", "frames.txt", "--out", "o", "--flow-name", "flow", "--keep-ground"},
-      {"--dir", "d", "--out", "o", "--k", "1e10"},
-      {"--dir", "d", "--out", "o", "--threads", "nan", "--min-points", "2147483648"},
-      {"--source",  "p", "--target",     "q",  "--flow",           "f",  "--gt",     "g",
-       "--classes", "c", "--ground0",    "g0", "--ground1",        "g1", "--labels", "l",
-       "--out",     "o", "--png-radius", "2",  "--png-resolution", "0.2"},
-      {"--help"},
-      {"--dir", std::string(300, 'x'), "--out", "o"}};
-  int n = 0;
-  for (const auto& args : lines) {
-    std::string s;
-    for (std::size_t i = 0; i < args.size(); ++i) s += (i ? std::string(1, '\0') : "") + args[i];
-    if (args[0] == "--list")
-      s += "\x01\x01frame0\n# comment\n\nframe1 \r\n" + std::string(300, 'y');
-    write(dir, "seed_" + std::to_string(n++), std::vector<std::uint8_t>(s.begin(), s.end()));
-  }
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -255,7 +231,6 @@ int main(int argc, char** argv) {
   npy_seeds(dir / "npy");
   compute_seeds(dir / "compute");
   cluster_seeds(dir / "cluster");
-  refine_args_seeds(dir / "refine_args");
   std::printf("fuzz_seeds: wrote the seed corpora to %s\n", dir.string().c_str());
   return 0;
 }

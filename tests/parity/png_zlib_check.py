@@ -2,10 +2,11 @@
 """Cross-check of rvloss::png with Python's zlib (an independent inflate and CRC-32).
 
 For each image (noise, few-colour noise, flat runs, gradients, stripes, a 1 x 1 and a wide
-and a tall image) and each block type (stored, fixed) the C++ driver tests/tools/png_write.cpp
-encodes raw RGB bytes written here; this script then parses the PNG chunks, checks every CRC
-with zlib.crc32, the IHDR fields and the chunk order, inflates the concatenated IDAT data with
-zlib (which also checks the Adler-32), undoes filter type 0 and requires the original bytes.
+and a tall image) the C++ driver tests/tools/png_write.cpp encodes raw RGB bytes written here;
+this script then parses the PNG chunks, checks every CRC with zlib.crc32, the IHDR fields and
+the chunk order, inflates the concatenated IDAT data with zlib (which also checks the
+Adler-32), undoes the row filters (PNG's five types, written here from the specification) and
+requires the original bytes.
 Exits 1 on the first mismatch.
 
   python3 tests/parity/png_zlib_check.py --tool build/tests/png_write
@@ -73,11 +74,27 @@ def decode(png):
     row = 3 * w
     if len(raw) != (row + 1) * h:
         raise ValueError("inflated %d bytes, expected %d" % (len(raw), (row + 1) * h))
-    out = bytearray()
+    out, prev = bytearray(), bytearray(row)
     for y in range(h):
-        if raw[y * (row + 1)] != 0:
-            raise ValueError("row %d uses filter %d" % (y, raw[y * (row + 1)]))
-        out += raw[y * (row + 1) + 1 : (y + 1) * (row + 1)]
+        kind, cur = raw[y * (row + 1)], bytearray(raw[y * (row + 1) + 1 : (y + 1) * (row + 1)])
+        if kind > 4:
+            raise ValueError("row %d uses filter %d" % (y, kind))
+        for x in range(row):
+            a = cur[x - 3] if x >= 3 else 0
+            b, c = prev[x], prev[x - 3] if x >= 3 else 0
+            if kind == 1:
+                cur[x] = (cur[x] + a) & 255
+            elif kind == 2:
+                cur[x] = (cur[x] + b) & 255
+            elif kind == 3:
+                cur[x] = (cur[x] + (a + b) // 2) & 255
+            elif kind == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                pred = a if pa <= pb and pa <= pc else b if pb <= pc else c
+                cur[x] = (cur[x] + pred) & 255
+        out += cur
+        prev = cur
     return w, h, bytes(out), kinds.count(b"IDAT")
 
 
@@ -91,23 +108,20 @@ def main():
         for name, w, h, rgb in images():
             with open(raw_path, "wb") as f:
                 f.write(rgb)
-            for blocks, idat in (("stored", "1048576"), ("fixed", "1048576"), ("fixed", "777")):
-                subprocess.run(
-                    [args.tool, str(w), str(h), raw_path, png_path, blocks, idat], check=True
-                )
-                with open(png_path, "rb") as f:
-                    png = f.read()
-                try:
-                    dw, dh, got, n_idat = decode(png)
-                    ok = (dw, dh, got) == (w, h, rgb)
-                    why = "" if ok else "pixels or size differ"
-                except ValueError as e:
-                    ok, why, n_idat = False, str(e), 0
-                print(
-                    "%-4s %-24s %-6s idat<=%-7s %8d -> %8d bytes, %d IDAT %s"
-                    % ("ok" if ok else "FAIL", name, blocks, idat, len(rgb), len(png), n_idat, why)
-                )
-                failed += not ok
+            subprocess.run([args.tool, str(w), str(h), raw_path, png_path], check=True)
+            with open(png_path, "rb") as f:
+                png = f.read()
+            try:
+                dw, dh, got, n_idat = decode(png)
+                ok = (dw, dh, got) == (w, h, rgb)
+                why = "" if ok else "pixels or size differ"
+            except ValueError as e:
+                ok, why, n_idat = False, str(e), 0
+            print(
+                "%-4s %-24s %8d -> %8d bytes, %d IDAT %s"
+                % ("ok" if ok else "FAIL", name, len(rgb), len(png), n_idat, why)
+            )
+            failed += not ok
     print("png_zlib_check: %s" % ("FAILED" if failed else "all images decode exactly"))
     return 1 if failed else 0
 

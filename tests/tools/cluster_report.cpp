@@ -1,13 +1,13 @@
 // cluster_report: the runoff vote of the largest clusters of a frame pair, candidate by
-// candidate, as JSON (for scripts/results.py "Why the static error rises on av2-demo").
+// candidate, as JSON (for experiments/results.py "Why the static error rises on av2-demo").
 //
 //   cluster_report DIR FLOW_NAME OUT.json [--clusters N] [--k K] [--step S] [--labels L.npy]
 //
 // DIR is laid out like shared/data/av2-demo (pc0, pc1, FLOW_NAME, optional ground0/ground1 and
-// flow0 .npy). As rvloss-refine does: float clouds, ground removed, HDBSCAN with OpenSceneFlow's
-// settings. For each of the N largest clusters (default 3) it writes the size, the extent along
-// x, y and along its principal axis, the fraction of points with ground-truth speed < 0.05 m,
-// the stage-1 candidates (bin, stage-1 votes), for each candidate its stage-2 votes by bin
+// flow0 .npy). As experiments/results.py refines: float clouds, ground removed, HDBSCAN with
+// OpenSceneFlow's settings. For each of the N largest clusters (default 3) it writes the size, the
+// extent along x, y and along its principal axis, the fraction of points with ground-truth speed <
+// 0.05 m, the stage-1 candidates (bin, stage-1 votes), for each candidate its stage-2 votes by bin
 // (the top ones), the stage-2 votes of all candidates in its bin, its consistency score, the
 // stage-2 histogram's top bins with the votes each candidate cast there, and the rigid flows
 // refine() selects with Selection::votes and Selection::consistency (checked against this report's

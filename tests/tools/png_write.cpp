@@ -1,7 +1,7 @@
 // png_write: encodes raw 8-bit RGB bytes (row-major, 3 * W * H) with rvloss::png, for the
 // zlib cross-check in tests/parity/png_zlib_check.py.
 //
-//   png_write W H IN.rgb OUT.png [stored|fixed] [IDAT_BYTES]
+//   png_write W H IN.rgb OUT.png
 
 #include <cstdio>
 #include <cstdlib>
@@ -14,8 +14,8 @@
 #include "rvloss/io/png.hpp"
 
 int main(int argc, char** argv) {
-  if (argc < 5 || argc > 7) {
-    std::fprintf(stderr, "usage: png_write W H IN.rgb OUT.png [stored|fixed] [IDAT_BYTES]\n");
+  if (argc != 5) {
+    std::fprintf(stderr, "usage: png_write W H IN.rgb OUT.png\n");
     return 2;
   }
   try {
@@ -23,14 +23,7 @@ int main(int argc, char** argv) {
     if (!in) throw std::runtime_error(std::string("cannot read ") + argv[3]);
     const std::vector<std::uint8_t> rgb((std::istreambuf_iterator<char>(in)),
                                         std::istreambuf_iterator<char>());
-    rvloss::png::EncodeOptions o;
-    if (argc > 5) {
-      const std::string b = argv[5];
-      if (b != "stored" && b != "fixed") throw std::runtime_error("blocks must be stored or fixed");
-      o.blocks = b == "stored" ? rvloss::png::Blocks::stored : rvloss::png::Blocks::fixed;
-    }
-    if (argc > 6) o.idat_bytes = std::strtoull(argv[6], nullptr, 10);
-    rvloss::png::write(argv[4], std::atoi(argv[1]), std::atoi(argv[2]), rgb, o);
+    rvloss::png::write(argv[4], std::atoi(argv[1]), std::atoi(argv[2]), rgb);
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "png_write: %s\n", e.what());

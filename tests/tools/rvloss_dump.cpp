@@ -5,13 +5,17 @@
 //   rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] [--float]
 //                                    [--threads T] [--selection votes|consistency]
 //                                    [--rigid-model translation|se2]
-//   rvloss_dump refine INDIR OUTDIR [--step S] [--k K] [--float] [--threads T]
+//   rvloss_dump refine INDIR OUTDIR [the options of compute] [--single-stage]
 // compute reads P0 P1 F0 c0 c1 from INDIR and writes loss grad rigid0 free0 flow1 rigid1 free1
 // nn (float64, int32 for nn) to OUTDIR and prints the loss, the time and the peak memory;
-// refine reads P0 P1 F0 c0 and writes rigid free (float64).
+// refine reads P0 P1 F0 c0, writes rigid free (float64) and prints the time of refine() and of
+// its se2 fits; --single-stage takes each cluster's top stage-1 candidate instead (the paper's
+// ablation; experiments/results.py).
 
 #include <sys/resource.h>
 
+#include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -38,7 +42,7 @@ double peak_rss_mib() {
       "       rvloss_dump compute INDIR OUTDIR [--step S] [--k K] [--no-bidirectional] "
       "[--float] [--threads T]\n"
       "                   [--selection votes|consistency] [--rigid-model translation|se2]\n"
-      "       rvloss_dump refine INDIR OUTDIR [the options of compute]\n");
+      "       rvloss_dump refine INDIR OUTDIR [the options of compute] [--single-stage]\n");
   std::exit(2);
 }
 
@@ -68,16 +72,44 @@ int run_compute(const std::string& in, const std::string& out, const rvloss::Opt
   return 0;
 }
 
+/// The paper's single-stage ablation: each cluster's rigid flow is its top stage-1 candidate
+/// (no stage-2 vote), the free-form flow NN(P0 + rigid, P1) - P0.
+template <class Scalar, class Cloud>
+rvloss::RefineResult<Scalar> single_stage(const Cloud& P0, const Cloud& P1, const Cloud& F0,
+                                          const Eigen::VectorXi& c0, const rvloss::Options& opt) {
+  const auto start = std::chrono::steady_clock::now();
+  const auto [plan, cand] = rvloss::grf(P0, P1, F0, c0, opt);
+  rvloss::RefineResult<Scalar> r;
+  r.rigid.setZero(P0.rows(), 3);
+  for (std::size_t c = 0; c < plan.clusters.size(); ++c) {
+    const Eigen::Matrix<Scalar, 3, 1> t = cand.flow(plan, c, 0).template cast<Scalar>();
+    for (std::uint32_t k = plan.clusters.offsets[c]; k < plan.clusters.offsets[c + 1]; ++k)
+      r.rigid.row(plan.clusters.order[k]) = t.transpose();
+  }
+  const rvloss::KdTree<Scalar> tree(P1);
+  r.free.resize(P0.rows(), 3);
+  for (Eigen::Index i = 0; i < P0.rows(); ++i) {
+    const Eigen::Matrix<Scalar, 3, 1> q = (P0.row(i) + r.rigid.row(i)).transpose();
+    r.free.row(i) = P1.row(static_cast<Eigen::Index>(tree.nearest(q))) - P0.row(i);
+  }
+  r.timings.total = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return r;
+}
+
 template <class Scalar>
-int run_refine(const std::string& in, const std::string& out, const rvloss::Options& opt) {
+int run_refine(const std::string& in, const std::string& out, const rvloss::Options& opt,
+               bool one_stage) {
   namespace npy = rvloss::npy;
   const auto P0 = npy::load_matrix<Scalar>(in + "/P0.npy", 3);
   const auto P1 = npy::load_matrix<Scalar>(in + "/P1.npy", 3);
   const auto F0 = npy::load_matrix<Scalar>(in + "/F0.npy", 3);
   const Eigen::VectorXi c0 = npy::load_labels(in + "/c0.npy");
-  const auto r = rvloss::refine(P0, P1, F0, c0, opt);
+  const auto r =
+      one_stage ? single_stage<Scalar>(P0, P1, F0, c0, opt) : rvloss::refine(P0, P1, F0, c0, opt);
   npy::save_matrix(out + "/rigid.npy", r.rigid.template cast<double>());
   npy::save_matrix(out + "/free.npy", r.free.template cast<double>());
+  std::printf("rvloss_dump: L0=%td L1=%td refine_s=%.6f se2_s=%.6f\n", P0.rows(), P1.rows(),
+              r.timings.total, r.timings.se2);
   return 0;
 }
 
@@ -104,7 +136,7 @@ int main(int argc, char** argv) {
     }
     if ((mode == "compute" || mode == "refine") && argc >= 4) {
       rvloss::Options opt;
-      bool use_float = false;
+      bool use_float = false, one_stage = false;
       for (int a = 4; a < argc; ++a) {
         const std::string f = argv[a];
         if (f == "--step" && a + 1 < argc)
@@ -121,12 +153,14 @@ int main(int argc, char** argv) {
           opt.bidirectional = false;
         else if (f == "--float")
           use_float = true;
+        else if (f == "--single-stage" && mode == "refine")
+          one_stage = true;
         else
           usage();
       }
       if (mode == "refine")
-        return use_float ? run_refine<float>(argv[2], argv[3], opt)
-                         : run_refine<double>(argv[2], argv[3], opt);
+        return use_float ? run_refine<float>(argv[2], argv[3], opt, one_stage)
+                         : run_refine<double>(argv[2], argv[3], opt, one_stage);
       return use_float ? run_compute<float>(argv[2], argv[3], opt)
                        : run_compute<double>(argv[2], argv[3], opt);
     }
