@@ -31,7 +31,10 @@ if [ "${1:-}" = "--sanitize" ]; then
 else
   build="$root/build/release"
   flags=(-DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_BENCH=ON)
+  # RVLOSS_CTEST_EXCLUDE=REGEX leaves those tests out of the plain pass (.ci/run: the consumer
+  # build against nanoflann 1.12.1, which its sanitizer pass builds the whole suite against).
   ctest_args=()
+  [ -n "${RVLOSS_CTEST_EXCLUDE:-}" ] && ctest_args=(-E "$RVLOSS_CTEST_EXCLUDE")
 fi
 # RVLOSS_NANOFLANN=VERSION: against ../shared/third_party/nanoflann-VERSION instead of the
 # system's nanoflann (.ci/run runs the sanitizer pass against 1.12.1).
@@ -44,9 +47,13 @@ fi
 cmake -S "$root" -B "$build" -DRVLOSS_BUILD_TESTS=ON -DRVLOSS_BUILD_EXAMPLES=ON \
   -DRVLOSS_WERROR=ON -DPython3_EXECUTABLE="$vpy" -DRVLOSS_EVAL_PYTHON="$eval_py" "${flags[@]}" \
   >/dev/null
+t0=$SECONDS
 cmake --build "$build" -j "$(nproc)"
+t_build=$((SECONDS - t0))
+t0=$SECONDS
 ctest --test-dir "$build" --output-on-failure -j "$(nproc)" ${ctest_args[@]+"${ctest_args[@]}"} 2>&1 |
   tee "$build/ctest.log"
+t_ctest=$((SECONDS - t0))
 if $ci && grep -q "(Skipped)" "$build/ctest.log"; then
   echo "test: CI=true and ctest skipped tests (a missing install step or data set):" >&2
   grep "(Skipped)" "$build/ctest.log" >&2
@@ -55,15 +62,22 @@ fi
 
 # The Python package and its tests (against the dump tools of this build).
 if [ "${1:-}" != "--sanitize" ]; then
+  t0=$SECONDS
   echo "test: installing the Python package into $(dirname "$(dirname "$vpy")")"
   CMAKE_BUILD_PARALLEL_LEVEL=$(nproc) "$vpy" -m pip install --quiet --disable-pip-version-check \
     --no-build-isolation --no-deps --config-settings=build-dir="$root/build/python" \
     --config-settings=cmake.define.RVLOSS_WERROR=ON "$root"
   (cd "$root" && RVLOSS_TOOLS_DIR="$build/tests" "$vpy" -m pytest -q python/tests)
+  t_python=$((SECONDS - t0))
+  t0=$SECONDS
 
   # Formatting and lint: ruff (pyproject.toml's rules) and .clang-format on the tracked sources.
   echo "test: ruff and clang-format"
-  (cd "$root" && "$(dirname "$vpy")/ruff" format --check --quiet python bench scripts tests &&
-    "$(dirname "$vpy")/ruff" check --quiet python bench scripts tests &&
+  (cd "$root" && "$(dirname "$vpy")/ruff" format --check --quiet python bench scripts tests experiments &&
+    "$(dirname "$vpy")/ruff" check --quiet python bench scripts tests experiments &&
     git ls-files -z '*.hpp' '*.cpp' '*.cuh' '*.cu' '*.inl' | xargs -0 clang-format --dry-run --Werror)
+  echo "test: wall times: build ${t_build} s, ctest ${t_ctest} s, Python package and pytest" \
+    "${t_python} s, ruff and clang-format $((SECONDS - t0)) s"
+else
+  echo "test: wall times: build ${t_build} s, ctest ${t_ctest} s"
 fi

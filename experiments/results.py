@@ -1,15 +1,15 @@
 #!/usr/bin/env python3
 """Regenerates docs/results.md: the paper's "RVLoss as offline flow refinement" and "Ablation of
-k" tables reproduced with rvloss-refine on the av2-demo pair and on synthetic scenes, plus the
-pictures of one scene. Every number written is computed here from the tool's outputs; the
-metrics are also recomputed by an independent numpy implementation of the official AV2
-definitions (below) from the tool's .npy outputs and must match the tool's JSON.
+k" tables reproduced with rvloss::refine() on the av2-demo pair and on synthetic scenes, plus the
+pictures of one scene. Every number written is computed here from the outputs of the build's
+tools; the metrics (rvloss::metrics, tests/metrics_dump) are also recomputed by an independent
+numpy implementation of the official AV2 definitions (below) and must match.
 
-  python3 scripts/results.py --build build/release --shared ../shared [--out docs/results.md]
+  python3 experiments/results.py --build build/release --shared ../shared [--out docs/results.md]
 
-Needs the build's examples/rvloss-refine, tests/scene_dump and tests/cluster_report, numpy, and
-the av2-demo folder. The "Beyond the paper" and "Why the static error rises on av2-demo" sections
-come from scripts/results_beyond.py.
+Needs the build's tests/rvloss_dump, hdbscan_dump, metrics_dump, scene_dump, png_frame and
+cluster_report, numpy, and the av2-demo folder. The "Beyond the paper" and "Why the static
+error rises on av2-demo" sections come from experiments/results_beyond.py.
 """
 
 import argparse
@@ -91,53 +91,82 @@ def close(a, b, tol=1e-5):
 
 
 class Runner:
+    """Refines frame folders laid out like av2-demo (pc0 pc1 FLOW flow0 class0 .npy, optional
+    ground0 ground1 and labels0) as one call of rvloss::refine() per frame: float clouds without
+    the ground rows, clusters from labels0.npy or else HDBSCAN with OpenSceneFlow's settings
+    (tests/hdbscan_dump), rvloss::refine() (tests/rvloss_dump refine --float), outputs with the
+    ground rows 0, and the AV2 metrics of the input and refined flows pooled over the frames
+    (tests/metrics_dump), checked against numpy."""
+
     def __init__(self, build, work):
-        self.tool = build / "examples" / "rvloss-refine"
-        self.scene = build / "tests" / "scene_dump"
-        for t in (self.tool, self.scene, build / "tests" / "cluster_report"):
-            if not t.exists():
-                sys.exit(f"results.py: {t} not found (build the examples and tests first)")
+        self.tests = build / "tests"
+        self.scene = self.tests / "scene_dump"
+        for t in (
+            "rvloss_dump",
+            "hdbscan_dump",
+            "metrics_dump",
+            "scene_dump",
+            "png_frame",
+            "cluster_report",
+        ):
+            if not (self.tests / t).exists():
+                sys.exit(f"results.py: {self.tests / t} not found (build the tests first)")
         self.work = work
         self.checked = 0
 
+    def refine_one(self, frame, flow_name, out, extra=(), threads=None):
+        """Refines one frame into out/rigid.npy and out/free.npy (float32, all rows of pc0);
+        returns the rvloss_dump line (refine_s, se2_s)."""
+        inp = out / "in"
+        inp.mkdir(parents=True, exist_ok=True)
+        pc0, pc1 = np.load(frame / "pc0.npy"), np.load(frame / "pc1.npy")
+        keep0, keep1 = np.ones(len(pc0), bool), np.ones(len(pc1), bool)
+        if (frame / "ground0.npy").exists():
+            keep0 = ~np.load(frame / "ground0.npy").astype(bool)
+            keep1 = ~np.load(frame / "ground1.npy").astype(bool)
+        flow = np.load(frame / f"{flow_name}.npy")
+        np.save(inp / "P0.npy", pc0[keep0].astype(np.float32))
+        np.save(inp / "P1.npy", pc1[keep1].astype(np.float32))
+        np.save(inp / "F0.npy", flow[keep0].astype(np.float32))
+        if (frame / "labels0.npy").exists():
+            np.save(inp / "c0.npy", np.load(frame / "labels0.npy")[keep0].astype(np.int32))
+        elif not (inp / "c0.npy").exists():
+            subprocess.run(
+                [str(self.tests / "hdbscan_dump"), str(inp / "P0.npy"), str(inp / "c0.npy"),
+                 "--preset", "opensceneflow"],
+                check=True, stdout=subprocess.DEVNULL,
+            )  # fmt: skip
+        cmd = [str(self.tests / "rvloss_dump"), "refine", str(inp), str(out), "--float", *extra]
+        if threads is not None:
+            cmd += ["--threads", str(threads)]
+        line = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        for name in ("rigid", "free"):
+            full = np.zeros((len(pc0), 3), np.float32)
+            full[keep0] = np.load(out / f"{name}.npy").astype(np.float32)
+            np.save(out / f"{name}.npy", full)
+        return line
+
+    def metrics(self, frames, flows, out):
+        """rvloss::metrics of `flows` (one (N, 3) array per frame) pooled over `frames`."""
+        dirs = []
+        for i, (frame, fl) in enumerate(zip(frames, flows)):
+            d = out / f"metrics_{i:04d}"
+            d.mkdir(parents=True, exist_ok=True)
+            np.save(d / "pc.npy", np.load(frame / "pc0.npy").astype(np.float32))
+            np.save(d / "pred.npy", np.asarray(fl, np.float32))
+            np.save(d / "gt.npy", np.load(frame / "flow0.npy").astype(np.float32))
+            np.save(d / "classes.npy", np.load(frame / "class0.npy").astype(np.int32))
+            g = frame / "ground0.npy"
+            valid = ~np.load(g).astype(bool) if g.exists() else np.ones(len(fl), bool)
+            np.save(d / "valid.npy", valid.astype(np.uint8))
+            dirs.append(str(d))
+        subprocess.run(
+            [str(self.tests / "metrics_dump"), str(out / "metrics.json"), *dirs], check=True
+        )
+        return json.loads((out / "metrics.json").read_text())
+
     def refine(self, frame, tag, flow_name, extra=(), png=None):
-        out = self.work / tag
-        cmd = [
-            str(self.tool),
-            "--dir",
-            str(frame),
-            "--flow-name",
-            flow_name,
-            "--out",
-            str(out),
-            "--json",
-            str(out / "metrics.json"),
-            "--quiet",
-            *extra,
-        ]
-        if png:
-            cmd += ["--png", str(png), "--png-resolution", "0.2"]
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        js = json.loads((out / "metrics.json").read_text())
-        # Independent check of every number the tool reports.
-        pc, gt = np.load(frame / "pc0.npy"), np.load(frame / "flow0.npy")
-        cls = np.load(frame / "class0.npy")
-        g = frame / "ground0.npy"
-        valid = ~np.load(g).astype(bool) if g.exists() else np.ones(len(pc), bool)
-        flows = {
-            "input": np.load(frame / f"{flow_name}.npy"),
-            "rigid": np.load(out / "rigid.npy"),
-            "free": np.load(out / "free.npy"),
-        }
-        for k, f in flows.items():
-            ref = numpy_metrics(pc, f, gt, cls, valid)
-            if not close(ref, js[k]):
-                sys.exit(
-                    f"results.py: numpy recomputation disagrees with rvloss-refine on {tag}/{k}:"
-                    f"\n{ref}\n{js[k]}"
-                )
-            self.checked += 1
-        return js
+        return pooled(self, [frame], tag, flow_name, extra, png)
 
 
 def make_guidance(frame, seed):
@@ -222,11 +251,12 @@ def main():
     lines = [
         "# Results",
         "",
-        "Generated by `python3 scripts/results.py --build build/release --shared ../shared` "
-        "(do not edit by hand). Every number is computed by the script from the output of "
-        "`rvloss-refine`, and every metric is recomputed from the tool's `.npy` outputs by an "
-        "independent numpy implementation of the official AV2 definitions, which must agree "
-        "to 1e-5. Metrics: official AV2 2024/2026 challenge definitions "
+        "Generated by `python3 experiments/results.py --build build/release --shared ../shared` "
+        "(do not edit by hand). Every number is computed by the script from the outputs of "
+        "`rvloss::refine()` (one call per frame: float clouds, ground removed; "
+        "`tests/rvloss_dump refine`), and every metric (`rvloss::metrics`) is recomputed from "
+        "those outputs by an independent numpy implementation of the official AV2 "
+        "definitions, which must agree to 1e-5. Metrics: official AV2 2024/2026 challenge definitions "
         "([metrics.md](metrics.md)); dynamic bucket-normalized EPE (ratio, lower is better) "
         "and three-way EPE in cm. Ground points are removed (av2-demo masks) before "
         "clustering and are not evaluated. Clusters: HDBSCAN with OpenSceneFlow's settings. "
@@ -241,7 +271,7 @@ def main():
     lines += [
         '## 1. RVLoss as offline flow refinement (paper Tab. "RVLoss as offline flow refinement")',
         "",
-        "`rvloss-refine --dir ../shared/data/av2-demo` (k = 10): the `estimate0.npy` "
+        "`rvloss::refine()` on ../shared/data/av2-demo (k = 10): the `estimate0.npy` "
         "prediction (ICP-Flow) of the single av2-demo pair, refined.",
         "",
         HEADER.format("flow"),
@@ -312,7 +342,7 @@ def main():
         "The paper trains a network with each setting; here the runoff vote refines a fixed "
         "guidance instead (the closest offline analogue), and the table reports the refined "
         '**rigid** flow. "Single stage" is the rigid flow of each cluster\'s stage-1 winner '
-        "(the top GRF peak, `rvloss-refine --single-stage`, no stage-2 vote). This is *not* "
+        "(the top GRF peak, `rvloss_dump refine --single-stage`, no stage-2 vote). This is *not* "
         "k = 1: with k = 1 the stage-2 vote still re-votes the cluster's points with the one "
         "candidate as guidance, which can move the result (SEMANTICS.md, stage 2). "
         "Guidance: *untrained-like* = zero flow; *half-trained-like* = 0.7 x ground truth "
@@ -391,7 +421,7 @@ def main():
         me, run, build, real, js_estimate0, found[("av2-demo", "estimate0", beyond.COMBOS[1][0])]
     )
     lines += [
-        f"_{run.checked} flow evaluations were recomputed with numpy and matched the tool's JSON._",
+        f"_{run.checked} flow evaluations were recomputed with numpy and matched rvloss::metrics._",
         "",
     ]
     Path(a.out).write_text("\n".join(lines))
@@ -399,40 +429,42 @@ def main():
     print(f"results.py: wrote {a.out} ({run.checked} evaluations cross-checked with numpy)")
 
 
-def pooled(run, frames, tag, flow, extra):
-    """Runs the tool on several frames at once (one --dir each): metrics pooled over frames."""
+def pooled(run, frames, tag, flow, extra, png=None):
+    """Refines `frames` (one: under work/TAG, several: work/TAG/0000, ...) and returns the
+    metrics of the input and the refined flows pooled over them, each checked against numpy on
+    the concatenated frames (pooled means are exact); `png`: a picture of the first frame."""
     out = run.work / tag
-    cmd = [
-        str(run.tool),
-        "--flow-name",
-        flow,
-        "--out",
-        str(out),
-        "--json",
-        str(out / "metrics.json"),
-        "--quiet",
-        *extra,
-    ]
-    for f in frames:
-        cmd += ["--dir", str(f)]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    js = json.loads((out / "metrics.json").read_text())
-    # Cross-check each frame on its own against a single-frame run is redundant; check the
-    # pooled JSON against numpy on the concatenated frames (pooled means are exact).
-    pcs, gts, clss, fl = [], [], [], {"input": [], "rigid": [], "free": []}
-    for i, f in enumerate(frames):
-        pcs.append(np.load(f / "pc0.npy"))
-        gts.append(np.load(f / "flow0.npy"))
-        clss.append(np.load(f / "class0.npy"))
-        fl["input"].append(np.load(f / f"{flow}.npy"))
-        fl["rigid"].append(np.load(out / f"{i:04d}" / "rigid.npy"))
-        fl["free"].append(np.load(out / f"{i:04d}" / "free.npy"))
-    pc, gt, cls = np.vstack(pcs), np.vstack(gts), np.concatenate(clss)
+    outs = [out] if len(frames) == 1 else [out / f"{i:04d}" for i in range(len(frames))]
+    for f, o in zip(frames, outs):
+        run.refine_one(f, flow, o, extra)
+    fl = {
+        "input": [np.load(f / f"{flow}.npy") for f in frames],
+        "rigid": [np.load(o / "rigid.npy") for o in outs],
+        "free": [np.load(o / "free.npy") for o in outs],
+    }
+    js = {k: run.metrics(frames, v, out / k) for k, v in fl.items()}
+    pc = np.vstack([np.load(f / "pc0.npy") for f in frames])
+    gt = np.vstack([np.load(f / "flow0.npy") for f in frames])
+    cls = np.concatenate([np.load(f / "class0.npy") for f in frames])
+    valid = np.concatenate(
+        [
+            ~np.load(f / "ground0.npy").astype(bool)
+            if (f / "ground0.npy").exists()
+            else np.ones(len(np.load(f / "pc0.npy")), bool)
+            for f in frames
+        ]
+    )
     for k in fl:
-        ref = numpy_metrics(pc, np.vstack(fl[k]), gt, cls, np.ones(len(pc), bool))
+        ref = numpy_metrics(pc, np.vstack(fl[k]), gt, cls, valid)
         if not close(ref, js[k]):
-            sys.exit(f"results.py: numpy recomputation disagrees on {tag}/{k}")
+            sys.exit(
+                f"results.py: numpy and rvloss::metrics disagree on {tag}/{k}:\n{ref}\n{js[k]}"
+            )
         run.checked += 1
+    if png:
+        png_args = [str(png), "0.2", str(frames[0]), flow, str(outs[0] / "rigid.npy")]
+        png_args.append(str(outs[0] / "free.npy"))
+        subprocess.run([str(run.tests / "png_frame"), *png_args], check=True)
     return js
 
 

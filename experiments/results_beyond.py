@@ -1,7 +1,7 @@
 """The "Beyond the paper" and "Why the static error rises on av2-demo" sections of
-docs/results.md (called by scripts/results.py, whose runner, metrics cross-check and table
-helpers they use). Every number is computed here from the outputs of rvloss-refine and
-tests/cluster_report of the same build.
+docs/results.md (called by experiments/results.py, whose runner, metrics cross-check and table
+helpers they use). Every number is computed here from the outputs of rvloss::refine()
+(tests/rvloss_dump) and tests/cluster_report of the same build.
 """
 
 import json
@@ -24,12 +24,6 @@ METRICS = [
     ("FS", ("three_way", "foreground_static")),
     ("BS", ("three_way", "background_static")),
 ]
-# Issue 17's numpy probe on av2-demo (k = 10): FD / BS of the refined rigid flow, metres.
-PROBE = {
-    "estimate0": ((0.059, 0.087), (0.047, 0.019)),
-    "zero": ((1.304, 0.086), (0.892, 0.012)),
-    "half": ((0.582, 0.027), (0.571, 0.027)),
-}
 
 
 def tag(*parts):
@@ -151,29 +145,6 @@ def beyond_section(R, run, build, real, scenes, turning):
                 effects.append(effect_line(R, cname, base, results[(data, flow, cname)]))
 
     # Claims.
-    for flow in ["estimate0", "zero", "half"]:
-        (pfd, pbs), (cfd, cbs) = PROBE[flow]
-        a, b = (
-            results[("av2-demo", flow, COMBOS[0][0])],
-            results[("av2-demo", flow, COMBOS[1][0])],
-        )
-        fd0, fd1 = (R.nanget(x, "rigid", "three_way", "foreground_dynamic") for x in (a, b))
-        bs0, bs1 = (R.nanget(x, "rigid", "three_way", "background_static") for x in (a, b))
-        sign = lambda u, v: (v > u) - (v < u)
-        ok = sign(fd0, fd1) == sign(pfd, cfd) and sign(bs0, bs1) == sign(pbs, cbs)
-        claims.append(
-            f"- Issue 17's probe, av2-demo {gname[flow]}: consistency takes the rigid flow's "
-            f"FD / BS from {pfd:.3f} / {pbs:.3f} m to {cfd:.3f} / {cbs:.3f} m. Here: "
-            f"{fd0:.3f} / {bs0:.3f} m -> {fd1:.3f} / {bs1:.3f} m: "
-            + ("**agrees** in direction" if ok else "**does not agree** in direction")
-            + "."
-            + (
-                " The probe's half-trained-like guidance is its own, not section 2's, so only the "
-                "direction is comparable."
-                if flow == "half"
-                else ""
-            )
-        )
     for flow in ["zero", "half"]:
         base = results[("synthetic turning", flow, COMBOS[0][0])]
         for cname in (COMBOS[2][0], COMBOS[3][0]):
@@ -187,7 +158,7 @@ def beyond_section(R, run, build, real, scenes, turning):
             se = results[("synthetic turning", flow, cname)]
             t0, t1 = ref["turning_epe"], se["turning_epe"]
             claims.append(
-                f"- Issue 17: se2 lowers the rigid-flow EPE on turning objects. Synthetic turning, "
+                f"- Claim: se2 lowers the rigid-flow EPE on turning objects. Synthetic turning, "
                 f"{gname[flow]}, {cname} against its translation: turning EPE {R.cm(t0)} -> "
                 f"{R.cm(t1)} cm: " + ("**agrees**" if t1 < t0 else "**does not agree**") + "."
             )
@@ -269,9 +240,9 @@ def labelled_copy(run, build, frame, flow, name):
 
 
 def timing_section(R, run, build, real, turning, rounds=7, copies=4):
-    """rvloss-refine's refine times of the four combinations in one run: `copies` copies of each
-    frame set per invocation (one Workspace across them, clusters given), `rounds` rounds in
-    rotating order, best of the rounds; 1 and 2 threads."""
+    """rvloss::refine() times of the four combinations: `copies` copies of the av2-demo pair and
+    `copies // 2` of the turning scenes per round (one rvloss_dump process per frame, clusters
+    given), `rounds` rounds in rotating order, best of the rounds; 1 and 2 threads."""
     av2 = labelled_copy(run, build, real, "estimate0", "av2")
     turn = [labelled_copy(run, build, f, "half", f"turning{i}") for i, f in enumerate(turning)]
     sets = [
@@ -282,17 +253,18 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
         "### Timings",
         "",
         (
-            f"`rvloss-refine` on {copies} copies of the av2-demo pair and {max(1, copies // 2)} "
-            f"of the {len(turning)} synthetic turning scenes per call (one Workspace across "
-            "frames; HDBSCAN labels given as `labels0.npy`, so no clustering), the tool's "
-            f"`refine` time (the runoff vote alone), best of {rounds} rounds in rotating order, "
-            "and the CPU time (user + system) of the whole tool process (loading, metrics and "
-            "writing included, a few percent), on this shared 2-core machine where other jobs "
+            f"`rvloss::refine()` on {copies} copies of the av2-demo pair and "
+            f"{max(1, copies // 2)} of the {len(turning)} synthetic turning scenes per round "
+            "(`tests/rvloss_dump refine --float`, one process per frame; HDBSCAN labels given "
+            "as `labels0.npy`, so no clustering): the summed time of the `refine()` calls (the "
+            f"runoff vote alone), best of {rounds} rounds in rotating order, and the CPU time "
+            "(user + system) of the whole processes (loading and writing included), on this "
+            "shared 2-core machine where other jobs "
             "ran beside it: wall times then mostly measure waiting for a core, so the ratios "
             "and the verdicts use the CPU times (the work done), against the translation of "
             "the same run. *se2 fits* is the share of the se2 runs' refine time spent in the "
-            "fits themselves (the tool's `se2` stage, measured inside the same calls). Bars "
-            "(issue 17): consistency at most 1.10, se2 at most 1.30."
+            "fits themselves (`Timings::se2`, measured inside the same calls). Bars "
+            "(the targets set for the two options): consistency at most 1.10, se2 at most 1.30."
         ),
         "",
         "| frames | threads | "
@@ -310,28 +282,18 @@ def timing_section(R, run, build, real, turning, rounds=7, copies=4):
             for r in range(rounds):
                 order = COMBOS[r % len(COMBOS) :] + COMBOS[: r % len(COMBOS)]
                 for cname, extra in order:
-                    cmd = [
-                        str(run.tool),
-                        "--flow-name",
-                        flow,
-                        "--out",
-                        str(run.work / tag("timing", name, cname)),
-                        "--quiet",
-                        "--threads",
-                        str(threads),
-                        *extra,
-                    ]
-                    for f in frames:
-                        cmd += ["--dir", str(f)]
                     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+                    sec = fit = 0.0
+                    for i, f in enumerate(frames):
+                        out = run.work / tag("timing", name, cname) / f"{i:04d}"
+                        line = run.refine_one(f, flow, out, extra, threads)
+                        sec += float(re.search(r"refine_s=([0-9.]+)", line).group(1))
+                        fit += float(re.search(r"se2_s=([0-9.]+)", line).group(1))
                     after = resource.getrusage(resource.RUSAGE_CHILDREN)
                     cpu[cname] = min(
                         cpu[cname],
                         after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime,
                     )
-                    sec = float(re.search(r"refine ([0-9.]+) \(", out).group(1))
-                    fit = float(re.search(r"se2 ([0-9.]+)\)", out).group(1))
                     if "se2" in cname:
                         fit_share.append(fit / sec)
                     best[cname] = min(best[cname], sec)
@@ -460,7 +422,7 @@ def why_static_section(R, run, build, real, js_votes, js_cons):
     if zero is not None and best_single is not None:
         aperture = best_single["own_bin_votes"] >= 0.9 * zero["own_bin_votes"]
         lines.append(
-            "- Issue 15's reading, the aperture problem: along the structure a shift is almost "
+            "- First reading, the aperture problem: along the structure a shift is almost "
             f"as good as none. The best single non-zero candidate, {cmb(best_single['bin'])} cm, "
             f"puts {best_single['own_bin_votes']} points into its own bin against "
             f"{zero['own_bin_votes']} for (0, 0)"
@@ -486,7 +448,7 @@ def why_static_section(R, run, build, real, js_votes, js_cons):
         )
         crowd = len(strong) >= 2 and top["votes"] > zero_total
         lines.append(
-            "- Issue 17's reading, candidate crowding: the winning bin "
+            "- Second reading, candidate crowding: the winning bin "
             f"{cmb(top['bin'])} cm is "
             + ("a candidate" if top["bin"] in [c["bin"] for c in cands] else "no candidate")
             + f"; it collects votes from {len(strong)} candidates with at least 5% of its votes "
