@@ -4,12 +4,11 @@ set(RVLOSS_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH
     "Folder with the project's shared data (spec/, data/av2-demo/)")
 
 # One binary; the sources mirror include/rvloss/ (tests/<folder>/test_*.cpp), the loss core's at
-# the top. test_forwarding_headers.cpp includes every deprecated header at an old path.
+# the top.
 add_executable(rvloss_tests
   test_main.cpp
   test_options_schema.cpp
   test_compute.cpp
-  test_forwarding_headers.cpp
   test_refine.cpp
   test_reliability.cpp
   test_workspace.cpp
@@ -33,7 +32,7 @@ add_executable(rvloss_tests
   vote/test_selection.cpp
   vote/test_votes.cpp)
 target_include_directories(rvloss_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # oracle.hpp, ...
-target_link_libraries(rvloss_tests PRIVATE rvloss::rvloss doctest::doctest)
+target_link_libraries(rvloss_tests PRIVATE rvloss::tools doctest::doctest)
 target_compile_definitions(rvloss_tests PRIVATE RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}")
 rvloss_warnings(rvloss_tests)
 
@@ -44,7 +43,7 @@ doctest_discover_tests(rvloss_tests)
 # rvloss::hdbscan with the Python hdbscan package.
 foreach(tool rvloss_dump hdbscan_dump)
   add_executable(${tool} tools/${tool}.cpp)
-  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  target_link_libraries(${tool} PRIVATE rvloss::tools)
   rvloss_warnings(${tool})
 endforeach()
 find_package(Python3 COMPONENTS Interpreter)
@@ -62,9 +61,10 @@ endif()
 
 # rvloss::metrics against the official AV2 evaluator (bucketed-scene-flow-eval); SKIP (77)
 # when the package cannot be imported.
-foreach(tool metrics_dump scene_dump cluster_report)  # scene_dump, cluster_report: scripts/results.py
+# scene_dump, cluster_report, png_frame: experiments/results.py
+foreach(tool metrics_dump scene_dump cluster_report png_frame)
   add_executable(${tool} tools/${tool}.cpp)
-  target_link_libraries(${tool} PRIVATE rvloss::rvloss)
+  target_link_libraries(${tool} PRIVATE rvloss::tools)
   rvloss_warnings(${tool})
 endforeach()
 # The evaluator runs with numpy 2 (scripts/setup.sh: build/venv-eval), the main venv with numpy 1.
@@ -85,7 +85,7 @@ endif()
 
 # rvloss::png against Python's zlib (inflate, CRC-32, Adler-32).
 add_executable(png_write tools/png_write.cpp)
-target_link_libraries(png_write PRIVATE rvloss::rvloss)
+target_link_libraries(png_write PRIVATE rvloss::tools)
 rvloss_warnings(png_write)
 if(Python3_FOUND)
   add_test(NAME png_zlib_check
@@ -146,9 +146,3 @@ option(RVLOSS_FUZZ_REPLAY "Replay the fuzz seeds and regression inputs in ctest"
 if(RVLOSS_FUZZ_REPLAY)
   add_subdirectory(fuzz)
 endif()
-
-# The examples' command-line parser (examples/common/cli.hpp) and rvloss-refine's options.
-add_executable(cli_tests test_cli.cpp)
-target_link_libraries(cli_tests PRIVATE rvloss::rvloss doctest::doctest)
-rvloss_warnings(cli_tests)
-doctest_discover_tests(cli_tests)

@@ -9,13 +9,13 @@ if(rvloss_cuda_omp_found)
   target_compile_definitions(rvloss_cuda_nn_counters PRIVATE
                              THRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP RVLOSS_CUDA_NN_STATS
                              $<$<BOOL:${RVLOSS_SHARED_DIR}>:RVLOSS_SHARED_DIR="${RVLOSS_SHARED_DIR}">)
-  target_link_libraries(rvloss_cuda_nn_counters PRIVATE rvloss::rvloss OpenMP::OpenMP_CXX)
+  target_link_libraries(rvloss_cuda_nn_counters PRIVATE rvloss::tools OpenMP::OpenMP_CXX)
   rvloss_warnings(rvloss_cuda_nn_counters)
 endif()
 
 if(RVLOSS_CUDA)
   add_executable(rvloss_cuda_bench bench_cuda.cu)
-  target_link_libraries(rvloss_cuda_bench PRIVATE rvloss::cuda benchmark::benchmark)
+  target_link_libraries(rvloss_cuda_bench PRIVATE rvloss::cuda rvloss::tools benchmark::benchmark)
   target_compile_options(rvloss_cuda_bench PRIVATE
                          $<$<COMPILE_LANGUAGE:CUDA>:-Xcompiler=-Wall --Werror=all-warnings>)
 endif()

@@ -2,10 +2,10 @@
 # (every target's entry function over files) build with any compiler, and ctest replays the
 # seeds and the committed regression inputs on every build; the libFuzzer executables
 # fuzz_<target> need clang (RVLOSS_BUILD_FUZZERS, scripts/fuzz.sh).
-set(rvloss_fuzz_targets npy compute cluster refine_args)
+set(rvloss_fuzz_targets npy compute cluster)
 
 add_executable(fuzz_seeds seeds.cpp)
-target_link_libraries(fuzz_seeds PRIVATE rvloss::rvloss)
+target_link_libraries(fuzz_seeds PRIVATE rvloss::tools)
 rvloss_warnings(fuzz_seeds)
 
 if(RVLOSS_BUILD_TESTS)
@@ -14,7 +14,7 @@ if(RVLOSS_BUILD_TESTS)
     list(APPEND sources fuzz_${t}.cpp)
   endforeach()
   add_executable(fuzz_replay replay.cpp ${sources})
-  target_link_libraries(fuzz_replay PRIVATE rvloss::rvloss)
+  target_link_libraries(fuzz_replay PRIVATE rvloss::tools)
   rvloss_warnings(fuzz_replay)
   set(seed_dir ${CMAKE_CURRENT_BINARY_DIR}/seeds)
   add_test(NAME fuzz_seeds COMMAND fuzz_seeds ${seed_dir})
@@ -37,7 +37,7 @@ if(RVLOSS_BUILD_FUZZERS)
     target_compile_definitions(fuzz_${t} PRIVATE RVLOSS_LIBFUZZER)
     target_compile_options(fuzz_${t} PRIVATE ${flags} -g -O1)
     target_link_options(fuzz_${t} PRIVATE ${flags})
-    target_link_libraries(fuzz_${t} PRIVATE rvloss::rvloss)
+    target_link_libraries(fuzz_${t} PRIVATE rvloss::tools)
     rvloss_warnings(fuzz_${t})
   endforeach()
 endif()
