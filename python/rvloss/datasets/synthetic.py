@@ -3,7 +3,9 @@ the dataset tools without Argoverse 2.
 
 A rotating multi-beam LiDAR drives through a flat world (ground plane z = 0 of the map frame)
 with oriented boxes: buildings, walls and poles (static), parked cars and trucks (static
-foreground), and moving cars (constant velocity and yaw rate). Every frame is one sweep at time
+foreground), moving cars and trucks (constant velocity and yaw rate; with ``turn_rate`` > 0
+every other one drives an arc instead, its velocity turning with its heading) and
+pedestrians. Every frame is one sweep at time
 ``t * frame_dt``; the sensor moves and turns between sweeps, so the poses are not the identity.
 The file has exactly the layout of OpenSceneFlow's ``dataprocess/extract_av2.py`` (see
 docs/datasets.md): one group per frame named by its timestamp in nanoseconds, ``lidar`` in the
@@ -44,6 +46,9 @@ class Box:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))  # m/s, map frame
     yaw_rate: float = 0.0  # rad/s
     category: int = CATEGORY_NONE
+    #: When True the velocity turns with the heading (a car driving an arc of radius
+    #: speed / yaw_rate); otherwise the centre moves in a straight line.
+    arc: bool = False
 
     @property
     def moving(self) -> bool:
@@ -51,7 +56,14 @@ class Box:
 
     def pose(self, t: float) -> tuple[np.ndarray, float]:
         """Centre (xy) and heading at time t."""
-        return self.center + self.velocity * t, self.yaw + self.yaw_rate * t
+        if not self.arc or self.yaw_rate == 0:
+            return self.center + self.velocity * t, self.yaw + self.yaw_rate * t
+        w = self.yaw_rate
+        phi0 = math.atan2(self.velocity[1], self.velocity[0])
+        phi = phi0 + w * t
+        r = float(np.hypot(self.velocity[0], self.velocity[1])) / w
+        moved = np.array([math.sin(phi) - math.sin(phi0), math.cos(phi0) - math.cos(phi)])
+        return self.center + r * moved, self.yaw + w * t
 
 
 @dataclass
@@ -81,6 +93,11 @@ class SceneSpec:
     #: Noise of the predicted flow: Gaussian per point (m) and relative speed error per object.
     predicted_noise: float = 0.05
     predicted_speed_error: float = 0.2
+    #: Yaw rate (rad/s) of the turning cars: when > 0, every other moving car or truck drives
+    #: an arc with a yaw rate of random sign and magnitude uniform in [turn_rate / 2,
+    #: turn_rate], drawn from a stream of its own (the other draws, hence the scenes of
+    #: turn_rate = 0, do not change).
+    turn_rate: float = 0.0
     #: When False, no ground truth (flow, flow_is_valid, ...) is written (a test split).
     ground_truth: bool = True
     #: Also write an ``eval_mask`` (every third point left out) on frames with ground truth.
@@ -177,6 +194,14 @@ def _layout(spec: SceneSpec, rng: np.random.Generator) -> list[Box]:
     place(spec.num_moving, lambda: car(True))
     place(spec.num_parked, lambda: car(False))
     place(spec.num_pedestrians, pedestrian)
+
+    if spec.turn_rate > 0:
+        turn_rng = np.random.default_rng([spec.seed, 1])
+        movers = [b for b in boxes if b.moving and b.category != CATEGORY_PEDESTRIAN]
+        for b in movers[::2]:
+            sign = 1.0 if turn_rng.uniform() < 0.5 else -1.0
+            b.yaw_rate = sign * turn_rng.uniform(0.5, 1.0) * spec.turn_rate
+            b.arc = True
 
     # Into the map: the sensor frame at t = 0 (without its height) -> map.
     m0 = sensor_pose(spec, 0.0)
@@ -285,7 +310,11 @@ def scene_frames(spec: SceneSpec) -> list[dict]:
             c, _ = b.pose(f["t"])
             a = b.yaw_rate * dt
             rz = _rot(a)[:2, :2]
-            moved[sel, :2] = (moved[sel, :2] - c) @ rz.T + c + b.velocity * dt
+            if b.arc:
+                c_next, _ = b.pose(f["t"] + dt)
+                moved[sel, :2] = (moved[sel, :2] - c) @ rz.T + c_next
+            else:
+                moved[sel, :2] = (moved[sel, :2] - c) @ rz.T + c + b.velocity * dt
         inv1 = np.linalg.inv(nxt["pose"])
         at1 = moved @ inv1[:3, :3].T + inv1[:3, 3]
         f["flow"] = at1 - f["lidar"]
