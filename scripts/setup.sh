@@ -30,6 +30,7 @@ fi
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv=${RVLOSS_VENV:-$root/build/venv}
 py_packages=(python3-dev python3-venv python3-numpy python3-torch python3-h5py
+             python3-matplotlib  # the curves of examples/torch/run_all.py
              clang-format)  # clang-format: the format check of scripts/test.sh
 if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ]; then
   py_packages+=(libegl1 libgl1 libusb-1.0-0)  # shared libraries open3d loads
@@ -107,7 +108,7 @@ check() {  # check PYTHON STATEMENT
   fi
 }
 check "$vpy" "import numpy, sys; sys.exit(int(numpy.__version__.split('.')[0]) >= 2 and 'numpy ' + numpy.__version__ + ' >= 2 (torch 1.13 needs numpy 1.x)')"
-for m in scipy hdbscan sklearn pytest scikit_build_core nanobind torch h5py ruff; do
+for m in scipy hdbscan sklearn pytest scikit_build_core nanobind torch h5py matplotlib ruff; do
   check "$vpy" "import $m"
 done
 if [ "${RVLOSS_SETUP_OFFICIAL_EVAL:-1}" = 1 ]; then
