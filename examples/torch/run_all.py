@@ -8,7 +8,8 @@ the held-out scenes and on the av2-demo pair, and prints the table (also written
     python examples/torch/run_all.py --out build/training --rows all     # + the ablation rows
 
 Resumable: data, clusters, checkpoints and evaluations already in OUT are kept (``--fresh``
-starts over). The av2-demo data is CC BY-NC-SA: it is written under OUT only, at run time.
+starts over; ``--table-only`` only reprints the table and redraws the curves of the rows OUT
+holds). The av2-demo data is CC BY-NC-SA: it is written under OUT only, at run time.
 """
 
 from __future__ import annotations
@@ -80,6 +81,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--av2", default=str(default_av2()), help="av2-demo folder ('' to skip)")
     ap.add_argument("--png", help="write the curves here (default OUT/curves.png)")
     ap.add_argument("--fresh", action="store_true", help="delete OUT's data and runs first")
+    ap.add_argument(
+        "--table-only",
+        action="store_true",
+        help="only the table and curves of the rows already evaluated in OUT",
+    )
     args = ap.parse_args(argv)
     rows: list[str] = []
     for r in args.rows:
@@ -201,7 +207,7 @@ def _fmt(v, scale=1.0) -> str:
 def table(rows: list[str], runs: Path) -> str:
     head = (
         "| loss | dyn. mean | CAR | OTHER_VEH. | PED. | EPE FD | EPE FS | EPE BS | "
-        "av2 dyn. mean | av2 EPE FD | av2 EPE BS | train s |"
+        "av2 dyn. mean | av2 EPE FD | av2 EPE BS | train wall s | train CPU s |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for name in rows:
@@ -209,19 +215,20 @@ def table(rows: list[str], runs: Path) -> str:
         val = json.loads((d / "eval_val.json").read_text())["summary"]
         av2p = d / "eval_av2.json"
         av2 = json.loads(av2p.read_text())["summary"] if av2p.exists() else {}
-        secs = "-"
+        secs = cpu = "-"
         if (d / "log.jsonl").exists():
-            steps = [json.loads(x) for x in (d / "log.jsonl").read_text().splitlines()]
-            secs = (
-                f"{sum(s['t_data'] + s['t_net'] + s['t_loss'] for s in steps if 'loss' in s):.0f}"
-            )
+            recs = [json.loads(x) for x in (d / "log.jsonl").read_text().splitlines()]
+            steps = [r for r in recs if "loss" in r]
+            secs = f"{sum(s['t_data'] + s['t_net'] + s['t_loss'] for s in steps):.0f}"
+            if steps and all("cpu_net" in s for s in steps):
+                cpu = f"{sum(s['cpu_net'] + s['cpu_loss'] for s in steps):.0f}"
         lines.append(
             f"| {LABELS[name]} | {_fmt(val['dynamic_mean'])} | {_fmt(val['dynamic_CAR'])} | "
             f"{_fmt(val['dynamic_OTHER_VEHICLES'])} | {_fmt(val['dynamic_PEDESTRIAN'])} | "
             f"{_fmt(val['epe_foreground_dynamic'])} | {_fmt(val['epe_foreground_static'])} | "
             f"{_fmt(val['epe_background_static'])} | {_fmt(av2.get('dynamic_mean'))} | "
             f"{_fmt(av2.get('epe_foreground_dynamic'))} | "
-            f"{_fmt(av2.get('epe_background_static'))} | {secs} |"
+            f"{_fmt(av2.get('epe_background_static'))} | {secs} | {cpu} |"
         )
     return "\n".join(lines)
 
@@ -272,12 +279,18 @@ def main(argv=None) -> int:
         shutil.rmtree(out / "runs", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    splits = prepare_data(args, out)
     runs = out / "runs"
-    for name in args.rows:
-        t = time.perf_counter()
-        train_row(args, name, splits, runs)
-        print(f"row {name} done in {time.perf_counter() - t:.0f} s", flush=True)
+    if args.table_only:
+        args.rows = [r for r in args.rows if (runs / r / "eval_val.json").exists()]
+        if not args.rows:
+            print(f"run_all: no evaluated rows in {runs}", file=sys.stderr)
+            return 1
+    else:
+        splits = prepare_data(args, out)
+        for name in args.rows:
+            t = time.perf_counter()
+            train_row(args, name, splits, runs)
+            print(f"row {name} done in {time.perf_counter() - t:.0f} s", flush=True)
     text = table(args.rows, runs)
     (out / "table.md").write_text(text + "\n")
     print(text)

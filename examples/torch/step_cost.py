@@ -1,5 +1,6 @@
-"""Cost of one training step of train.py, split into data loading, network forward + backward +
-optimiser step, and the loss call (wall and CPU seconds of this process), for RVLoss (1 and 2
+"""Cost of one training step of train.py, split into data loading (waiting for the DataLoader's
+worker), network forward + backward + optimiser step, and the loss call (wall and CPU seconds
+of the training process), for RVLoss (1 and 2
 vote threads) and the Chamfer baseline, at batch 1 and 4.
 
     python examples/torch/step_cost.py --data DATA/train --steps 20
@@ -59,9 +60,8 @@ def measure(
         recs = [json.loads(x) for x in (Path(tmp) / "log.jsonl").read_text().splitlines()]
     recs = [r for r in recs if "loss" in r][warmup:]
     n = len(recs)
-    return {
-        k: sum(r[k] for r in recs) / n for k in ("t_data", "t_net", "t_loss", "cpu_loss", "points")
-    }
+    keys = ("t_data", "t_net", "cpu_net", "t_loss", "cpu_loss", "points")
+    return {k: sum(r[k] for r in recs) / n for k in keys}
 
 
 def main(argv=None) -> int:
@@ -80,17 +80,17 @@ def main(argv=None) -> int:
     ]
     rows = []
     print(
-        "| loss | batch | loss threads | points/step | data s | net fwd+bwd s | loss wall s | "
-        "loss CPU s |"
+        "| loss | batch | loss threads | points/step | data s | net fwd+bwd s | net CPU s | "
+        "loss wall s | loss CPU s |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for loss, b, t in configs:
         m = measure(args.data, loss, b, t, args.steps, args.warmup, args.threads, args.workers)
         rows.append({"loss": loss, "batch": b, "loss_threads": t, **m})
         lt = str(t) if loss == "rvloss" else "1 (k-d tree)"
         print(
             f"| {loss} | {b} | {lt} | {m['points']:.0f} | {m['t_data']:.4f} | "
-            f"{m['t_net']:.4f} | {m['t_loss']:.4f} | {m['cpu_loss']:.4f} |",
+            f"{m['t_net']:.4f} | {m['cpu_net']:.4f} | {m['t_loss']:.4f} | {m['cpu_loss']:.4f} |",
             flush=True,
         )
     if args.json:

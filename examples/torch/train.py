@@ -6,7 +6,7 @@
 Writes ``OUT/model.pt`` (the checkpoint: weights, model config, the arguments; written all or
 nothing at the end) and ``OUT/log.jsonl`` (one line per step: loss, terms and the step's cost
 split into data loading, network forward + backward + optimiser step, and the loss call, wall
-and CPU seconds; one line per validation: the metrics of evaluate.py on the first
+and CPU seconds of this process; one line per validation: the metrics of evaluate.py on the first
 ``--val-pairs`` pairs of ``--val``). Same seed, same data, same thread counts: same weights.
 """
 
@@ -159,6 +159,7 @@ def train(args: argparse.Namespace) -> dict:
             t0 = time.perf_counter()
             batch = next(batches)
             t1 = time.perf_counter()
+            c1 = time.process_time()
             flows = model(batch["pc0"], batch["pc1"])
             t2 = time.perf_counter()
             c2 = time.process_time()
@@ -172,6 +173,7 @@ def train(args: argparse.Namespace) -> dict:
             loss.backward()
             opt.step()
             t4 = time.perf_counter()
+            c4 = time.process_time()
             rec = {
                 "step": step,
                 "loss": loss_value,
@@ -181,6 +183,7 @@ def train(args: argparse.Namespace) -> dict:
                 "t_net": (t2 - t1) + (t4 - t3),
                 "t_loss": t3 - t2,
                 "cpu_loss": c3 - c2,
+                "cpu_net": (c2 - c1) + (c4 - c3),
             }
             log.write(json.dumps(rec) + "\n")
             if step % 10 == 0:
