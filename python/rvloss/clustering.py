@@ -4,18 +4,23 @@ arguments (Euclidean metric, exact minimum spanning tree)."""
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import numpy as np
 
 from . import _core
 
+#: The defaults of the HDBSCAN options as the C++ core declares them (HdbscanOptions{}: those
+#: of the ``hdbscan`` package).
+_DEFAULTS = {o["name"]: o["default"] for o in _core.options_schema("hdbscan")}
+
 
 class HDBSCAN:
     """HDBSCAN clustering of 3-D points, an estimator shaped like ``hdbscan.HDBSCAN``.
 
-    Parameters are those of :func:`rvloss.hdbscan` (and of the ``hdbscan`` package, with the
-    same defaults).
+    Parameters are those of :func:`rvloss.hdbscan` (``rvloss.options_schema("hdbscan")``), with
+    its defaults, which are those of the ``hdbscan`` package. They are checked by :meth:`fit`.
 
     Attributes
     ----------
@@ -29,13 +34,13 @@ class HDBSCAN:
 
     def __init__(
         self,
-        min_cluster_size: int = 5,
-        min_samples: int | None = None,
-        cluster_selection_epsilon: float = 0.0,
-        alpha: float = 1.0,
-        cluster_selection_method: str = "eom",
-        allow_single_cluster: bool = False,
-        num_threads: int = 0,
+        min_cluster_size: int = _DEFAULTS["min_cluster_size"],
+        min_samples: int | None = _DEFAULTS["min_samples"],
+        cluster_selection_epsilon: float = _DEFAULTS["cluster_selection_epsilon"],
+        alpha: float = _DEFAULTS["alpha"],
+        cluster_selection_method: str = _DEFAULTS["cluster_selection_method"],
+        allow_single_cluster: bool = _DEFAULTS["allow_single_cluster"],
+        num_threads: int = _DEFAULTS["num_threads"],
     ):
         self.min_cluster_size = min_cluster_size
         self.min_samples = min_samples
@@ -47,15 +52,7 @@ class HDBSCAN:
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
         """The constructor's parameters (as scikit-learn estimators have them)."""
-        return {
-            "min_cluster_size": self.min_cluster_size,
-            "min_samples": self.min_samples,
-            "cluster_selection_epsilon": self.cluster_selection_epsilon,
-            "alpha": self.alpha,
-            "cluster_selection_method": self.cluster_selection_method,
-            "allow_single_cluster": self.allow_single_cluster,
-            "num_threads": self.num_threads,
-        }
+        return {name: getattr(self, name) for name in _PARAMS}
 
     def set_params(self, **params: Any) -> HDBSCAN:
         """Sets constructor parameters; unknown names raise TypeError."""
@@ -81,3 +78,7 @@ class HDBSCAN:
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"HDBSCAN({args})"
+
+
+#: The constructor's parameters, in order.
+_PARAMS = tuple(inspect.signature(HDBSCAN.__init__).parameters)[1:]

@@ -227,3 +227,177 @@ def test_timings_are_complete_and_refine_returns_them():
     assert out.timings["total"] > 0 and out.timings["nn_queries"] > 0
     w = rvloss.Workspace().refine(P0, P1, F0, c0)
     assert np.array_equal(w.rigid, rigid) and w.timings["total"] > 0
+
+
+# A non-default allowed value of every HDBSCAN option, and one out of its range.
+HDB_OTHER = {
+    "min_cluster_size": (30, 1),
+    "min_samples": (5, 0),
+    "cluster_selection_epsilon": (0.5, -1.0),
+    "alpha": (1.1, 0.0),
+    "cluster_selection_method": ("leaf", "best"),
+    "allow_single_cluster": (True, None),
+    "num_threads": (2, -1),
+}
+
+#: The schema options that are not flags of the dataset tools: changing this list is a decision.
+NOT_FLAGS = {"num_threads", "bidirectional", "rigid_weight", "free_weight"}
+
+
+def _cli_rows(command: str) -> list[tuple[str, dict]]:
+    """(kind, row) of every schema option that ``command`` of the dataset tools reads."""
+    from rvloss.datasets import commands
+
+    rows = [
+        ("hdbscan", r) for r in rvloss.options_schema("hdbscan", preset=commands.CLUSTER_PRESET)
+    ]
+    if command == "refine":
+        rows += [("compute", r) for r in SCHEMA]
+    return rows
+
+
+def _subparser(command: str):
+    import argparse
+
+    from rvloss.datasets import cli
+
+    sub = next(a for a in cli.parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[command]
+
+
+def _argv(command: str, *flags: str) -> list[str]:
+    return [command, "DATA", *(["--flow-key", "flow"] if command == "refine" else []), *flags]
+
+
+def _cli_text(value) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def test_hdbscan_other_lists_every_option():
+    assert set(HDB_OTHER) == {o["name"] for o in rvloss.options_schema("hdbscan")}
+    for name, (good, bad) in HDB_OTHER.items():
+        assert rvloss.check_options("hdbscan", **{name: good})[name] == good
+        if bad is not None:
+            with pytest.raises((ValueError, TypeError), match=f"^{name}: "):
+                rvloss.check_options("hdbscan", **{name: bad})
+
+
+@pytest.mark.parametrize("command", ["cluster", "refine"])
+def test_dataset_cli_flags_are_the_schema_rows_with_their_defaults(command):
+    """Every schema option the command reads is a flag ``--name-with-dashes`` with the schema's
+    default (the opensceneflow preset for HDBSCAN) and doc, but for NOT_FLAGS; and the
+    parser's option flags are exactly these and the command's own."""
+    from rvloss.datasets import cli
+
+    assert set(cli.NOT_FLAGS) == NOT_FLAGS
+    p = _subparser(command)
+    actions = {a.dest: a for a in p._actions}
+    args = vars(p.parse_args(_argv(command)[1:]))
+    rows = _cli_rows(command)
+    for _, row in rows:
+        name = row["name"]
+        if name in NOT_FLAGS:
+            assert name not in actions
+            continue
+        a = actions[name]
+        assert "--" + name.replace("_", "-") in a.option_strings
+        assert args[name] == row["default"], name
+        assert row["doc"] in a.help.replace("%%", "%")
+    own = {"help", "data_dir", "scenes", "workers", "ray", "threads", "quiet", "overwrite"}
+    own |= {"flow_key", "cluster_key"} if command == "refine" else set()
+    assert set(actions) == own | {r["name"] for _, r in rows} - NOT_FLAGS
+    if command == "refine":
+        assert actions["voting_step"].option_strings == ["--voting-step", "--step"]
+
+
+@pytest.mark.parametrize("command", ["cluster", "refine"])
+def test_dataset_cli_values_are_checked_as_the_api_checks_them(command, capsys):
+    """A value given on the command line reaches the options as given; one out of range exits
+    2 with rvloss.check_options' message, naming the option."""
+    from rvloss.datasets import cli
+
+    other = {("hdbscan", n): v for n, v in HDB_OTHER.items()}
+    if command == "refine":
+        other |= {("compute", n): v for n, v in OTHER.items()}
+    for (kind, name), (good, bad) in other.items():
+        if name in NOT_FLAGS:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if isinstance(good, bool):
+            given = [flag if good else "--no-" + flag[2:]]
+        else:
+            given = [flag, _cli_text(good)]
+        args = cli.parser().parse_args(_argv(command, *given))
+        assert getattr(args, name) == good, name
+        assert cli._options(args)[name] == good
+        if bad is None:
+            continue
+        with pytest.raises((ValueError, TypeError)) as e:
+            rvloss.check_options(kind, **{name: bad})
+        with pytest.raises(SystemExit) as exit_:
+            cli.parser().parse_args(_argv(command, flag, _cli_text(bad)))
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert f"argument {flag}" in err and f": {e.value}\n" in err, name
+    with pytest.raises(SystemExit):
+        cli.parser().parse_args(_argv(command, "--threads", "-1"))
+    assert "argument --threads: num_threads: must be >= 0, got -1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.parser().parse_args(_argv(command, "--min-cluster-size", "2.5"))
+    assert "min_cluster_size: expected an integer, got '2.5'" in capsys.readouterr().err
+    assert cli.parser().parse_args(_argv(command, "--min-samples", "none")).min_samples is None
+
+
+def test_a_new_schema_row_is_a_flag_of_the_dataset_cli(monkeypatch):
+    """The parser is built from the schema: a row added to it is a flag, with its default."""
+    from rvloss.datasets import cli
+
+    schema = rvloss.options_schema
+
+    def with_new_row(kind="compute", *, preset=None):
+        rows = schema(kind, preset=preset)
+        new = {**rows[1], "name": f"new_{kind}_option", "default": 7, "doc": "A new option."}
+        return (*rows, new)
+
+    monkeypatch.setattr(rvloss, "options_schema", with_new_row)
+    r = vars(cli.parser().parse_args(_argv("refine")))
+    assert r["new_compute_option"] == 7 and r["new_hdbscan_option"] == 7
+    c = vars(cli.parser().parse_args(_argv("cluster")))
+    assert c["new_hdbscan_option"] == 7 and "new_compute_option" not in c
+
+
+def test_dataset_commands_take_the_schema_defaults():
+    """What ``cluster`` and ``refine`` pass to rvloss when an option is not given: the
+    schema's defaults (HDBSCAN: the opensceneflow preset), num_threads from ``threads``."""
+    from rvloss.datasets import commands
+
+    osf = rvloss.check_options("hdbscan", preset="opensceneflow")
+    assert commands.cluster_params({}) == {k: v for k, v in osf.items() if k != "num_threads"}
+    assert commands.cluster_params({"alpha": 1.1, "threads": 3})["alpha"] == 1.1
+    want = {k: v for k, v in DEFAULTS.items() if k not in commands.LOSS_ONLY}
+    assert commands.refine_params({}) == want
+    assert commands.refine_params({"threads": 2, "k": 4}) == {**want, "num_threads": 2, "k": 4}
+    with pytest.raises(ValueError, match="^k: must be >= 1"):
+        commands.refine_params({"k": 0})
+    prov = commands.make("refine", {"flow_key": "flow"}).provenance()
+    assert {k: prov[k] for k in want if k != "num_threads"} == {
+        k: v for k, v in want.items() if k != "num_threads"
+    }
+    assert "num_threads" not in prov and prov["min_cluster_size"] == 20
+
+
+def test_hdbscan_class_has_every_option_with_the_schema_default():
+    params = inspect.signature(rvloss.HDBSCAN).parameters
+    schema = rvloss.options_schema("hdbscan")
+    assert list(params) == [o["name"] for o in schema]
+    for o in schema:
+        assert params[o["name"]].default == o["default"], o["name"]
+    assert rvloss.HDBSCAN().get_params() == rvloss.check_options("hdbscan")
+    P = make_pair(300, 2)[0]
+    for name, (good, bad) in HDB_OTHER.items():
+        m = rvloss.HDBSCAN(**{name: good})
+        assert m.get_params()[name] == good
+        assert np.array_equal(m.fit_predict(P), rvloss.hdbscan(P, **{name: good}))
+        if bad is not None:
+            with pytest.raises((ValueError, TypeError), match=f"^{name}: "):
+                rvloss.HDBSCAN(**{name: bad}).fit(P)

@@ -14,6 +14,8 @@ import signal
 import sys
 import threading
 
+from . import commands
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
@@ -24,25 +26,106 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def _nonneg_int(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
-    return v
+#: Flags of the schemas' options beyond ``--name-with-dashes``.
+ALIASES = {"voting_step": ("--step",)}
+
+#: What the command line adds to an option's schema doc.
+NOTES = {
+    "voting_step": "--step: the same.",
+    "min_samples": "none: unset.",
+    "alpha": "OpenSceneFlow passes alpha=1.1, but the hdbscan package's default algorithm "
+    "ignores it: the default 1.0 reproduces what their step writes; 1.1 applies it.",
+}
+
+#: Options of the schemas that are not flags of their own, and why. ``num_threads`` of both is
+#: ``--threads`` (per worker, its default depends on the workers); the loss-only compute options
+#: do not change what ``refine`` writes.
+NOT_FLAGS = {
+    "num_threads": "--threads",
+    **{name: "shapes only the loss, not refine" for name in commands.LOSS_ONLY},
+}
 
 
-def _positive_float(text: str) -> float:
-    v = float(text)
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
-    return v
+def _parse_text(row: dict, text: str):
+    """The value of schema row ``row`` written as ``text`` on the command line."""
+    if row["none_is_unset"] and text.lower() == "none":
+        return None
+    if row["type"].startswith("int"):
+        return int(text)
+    if row["type"] == "float":
+        return float(text)
+    return text
 
 
-def _nonneg_float(text: str) -> float:
-    v = float(text)
-    if not (v >= 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
-    return v
+class _Checked:
+    """argparse ``type`` of a schema option: the text parsed and checked by
+    rvloss.check_options, so that a bad value is reported as the API reports it."""
+
+    def __init__(self, kind: str, preset: str | None, row: dict):
+        self.kind, self.preset, self.row = kind, preset, row
+        self.__name__ = row["type"]
+
+    def __call__(self, text: str):
+        import rvloss
+
+        name = self.row["name"]
+        try:
+            value = _parse_text(self.row, text)
+        except ValueError:
+            what = "an integer" if self.row["type"].startswith("int") else "a number"
+            raise argparse.ArgumentTypeError(f"{name}: expected {what}, got {text!r}") from None
+        try:
+            rvloss.check_options(self.kind, preset=self.preset, **{name: value})
+        except (TypeError, ValueError) as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return value
+
+
+def _text(value) -> str:
+    return (
+        "none" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
+    )
+
+
+def schema_flags(
+    group, kind: str, preset: str | None = None, exclude=NOT_FLAGS
+) -> list[argparse.Action]:
+    """Declares one flag per option of ``rvloss.options_schema(kind, preset=preset)`` but those
+    in ``exclude``: ``--name-with-dashes`` (and its ALIASES), the schema's default, doc and
+    checks; a bool is ``--name``/``--no-name``."""
+    import rvloss
+
+    actions = []
+    for row in rvloss.options_schema(kind, preset=preset):
+        name = row["name"]
+        if name in exclude:
+            continue
+        flags = ["--" + name.replace("_", "-"), *ALIASES.get(name, ())]
+        help_ = (
+            " ".join(t for t in (row["doc"], NOTES.get(name)) if t)
+            + f" ({row['requirement']}; default {_text(row['default'])})"
+        )
+        help_ = help_.replace("%", "%%")
+        if row["type"] == "bool":
+            a = group.add_argument(
+                *flags,
+                dest=name,
+                action=argparse.BooleanOptionalAction,
+                default=row["default"],
+                help=help_,
+            )
+        else:
+            choices = row["choices"]
+            a = group.add_argument(
+                *flags,
+                dest=name,
+                type=_Checked(kind, preset, row),
+                default=row["default"],
+                metavar="{" + ",".join(choices) + "}" if choices else name.split("_")[-1].upper(),
+                help=help_,
+            )
+        actions.append(a)
+    return actions
 
 
 def _common(p: argparse.ArgumentParser, writes: bool) -> None:
@@ -67,7 +150,7 @@ def _common(p: argparse.ArgumentParser, writes: bool) -> None:
     )
     p.add_argument(
         "--threads",
-        type=_nonneg_int,
+        type=_Checked("compute", None, _row("compute", "num_threads")),
         default=None,
         metavar="T",
         help="threads per worker (default: the cores divided by the workers; 1 per "
@@ -80,18 +163,15 @@ def _common(p: argparse.ArgumentParser, writes: bool) -> None:
         )
 
 
+def _row(kind: str, name: str) -> dict:
+    import rvloss
+
+    return next(o for o in rvloss.options_schema(kind) if o["name"] == name)
+
+
 def _cluster_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("HDBSCAN (OpenSceneFlow's settings by default)")
-    g.add_argument("--min-cluster-size", type=_positive_int, default=20)
-    g.add_argument("--cluster-selection-epsilon", type=_nonneg_float, default=0.7)
-    g.add_argument(
-        "--alpha",
-        type=_positive_float,
-        default=1.0,
-        help="OpenSceneFlow passes alpha=1.1, but the hdbscan package's default "
-        "algorithm ignores it: the default 1.0 reproduces what their step "
-        "writes; 1.1 applies it",
-    )
+    schema_flags(g, "hdbscan", commands.CLUSTER_PRESET)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -117,29 +197,7 @@ def parser() -> argparse.ArgumentParser:
     )
     _common(r, writes=True)
     r.add_argument("--flow-key", required=True, metavar="NAME", help="the stored flow to refine")
-    r.add_argument(
-        "--voting-step",
-        "--step",
-        dest="voting_step",
-        type=_positive_float,
-        default=0.01,
-        metavar="M",
-        help="voting bin size in metres (default 0.01; --step: the same)",
-    )
-    r.add_argument("--k", type=_positive_int, default=10, help="candidates per cluster (10)")
-    r.add_argument(
-        "--selection",
-        choices=("votes", "consistency"),
-        default="votes",
-        help="how each cluster's rigid flow is chosen: the paper's stage-2 vote (default) or "
-        "'consistency' (docs/semantics.md, Beyond the paper)",
-    )
-    r.add_argument(
-        "--rigid-model",
-        choices=("translation", "se2"),
-        default="translation",
-        help="one translation per cluster (the paper's, default) or a translation and a yaw",
-    )
+    schema_flags(r.add_argument_group("the runoff vote (the options of rvloss.refine)"), "compute")
     r.add_argument(
         "--cluster-key",
         default="cluster",
@@ -183,20 +241,22 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _options(args) -> dict:
+    """The command's options: its flags (those of the schemas by the schemas' names), the
+    schema options checked together as rvloss.check_options checks them."""
+    import rvloss
+
     o = {"overwrite": getattr(args, "overwrite", False)}
-    for name in (
-        "min_cluster_size",
-        "cluster_selection_epsilon",
-        "alpha",
-        "flow_key",
-        "voting_step",
-        "k",
-        "cluster_key",
-        "selection",
-        "rigid_model",
-    ):
+    for name in ("flow_key", "cluster_key"):
         if hasattr(args, name):
             o[name] = getattr(args, name)
+    for kind, preset in (("hdbscan", commands.CLUSTER_PRESET), ("compute", None)):
+        given = {
+            r["name"]: getattr(args, r["name"])
+            for r in rvloss.options_schema(kind, preset=preset)
+            if r["name"] not in NOT_FLAGS and hasattr(args, r["name"])
+        }
+        rvloss.check_options(kind, preset=preset, **given)
+        o.update(given)
     if args.threads is not None:
         o["threads"] = args.threads
     return o
@@ -333,10 +393,14 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    from . import atomic, commands, layout, runner
+    from . import atomic, layout, runner
     from .progress import Progress
 
-    options = _options(args)
+    try:
+        options = _options(args)
+    except (TypeError, ValueError) as e:
+        print(f"rvloss {args.command}: {e}", file=sys.stderr)
+        return EXIT_USAGE
     if args.command == "eval":
         options["convention"] = args.convention
     index_pairs = None

@@ -27,10 +27,19 @@ from .layout import (
     transform,
 )
 
-#: OpenSceneFlow's HDBSCAN step (process.py): HDBSCAN(min_cluster_size=20,
-#: cluster_selection_epsilon=0.7, alpha=1.1). The package's default algorithm (boruvka_kdtree)
-#: does not pass alpha on, so what their step writes is alpha = 1.0: that is the default here.
-CLUSTER_DEFAULTS = {"min_cluster_size": 20, "cluster_selection_epsilon": 0.7, "alpha": 1.0}
+#: The HDBSCAN preset of ``cluster`` (rvloss.options_schema("hdbscan", preset=...)):
+#: OpenSceneFlow's step (process.py), HDBSCAN(min_cluster_size=20, cluster_selection_epsilon=0.7,
+#: alpha=1.1). The package's default algorithm (boruvka_kdtree) does not pass alpha on, so what
+#: their step writes is alpha = 1.0: the "opensceneflow" preset (HdbscanOptions::opensceneflow()).
+CLUSTER_PRESET = "opensceneflow"
+
+#: Compute options that only shape the loss and do not change ``rvloss.refine`` (docs/python.md):
+#: the refine command neither takes them nor records them.
+LOSS_ONLY = ("bidirectional", "rigid_weight", "free_weight")
+
+#: Options of the schemas that are not recorded in the outputs' provenance: the result does not
+#: depend on them.
+NOT_RECORDED = ("num_threads",)
 
 #: Frame-level failures: bad data (FrameError) and what rvloss rejects (ValueError, TypeError).
 FRAME_ERRORS = (FrameError, ValueError, TypeError)
@@ -101,8 +110,28 @@ def _threads(options: dict) -> int:
     return int(options.get("threads", 0))
 
 
+def _checked(kind: str, options: dict, preset: str | None = None) -> dict:
+    """Every option of schema ``kind`` (rvloss.check_options): the defaults (of ``preset``) with
+    those of ``options`` applied, checked; ``num_threads`` from ``options["threads"]``."""
+    import rvloss
+
+    names = {o["name"] for o in rvloss.options_schema(kind, preset=preset)}
+    given = {k: v for k, v in options.items() if k in names and k != "num_threads"}
+    return rvloss.check_options(kind, preset=preset, **given, num_threads=_threads(options))
+
+
 def cluster_params(options: dict) -> dict:
-    return {k: options.get(k, v) for k, v in CLUSTER_DEFAULTS.items()}
+    """The HDBSCAN options of ``cluster`` (and of ``refine``'s clusters computed on the fly):
+    CLUSTER_PRESET with those of ``options`` applied, without ``num_threads``."""
+    p = _checked("hdbscan", options, CLUSTER_PRESET)
+    return {k: v for k, v in p.items() if k not in NOT_RECORDED}
+
+
+def refine_params(options: dict) -> dict:
+    """The keyword arguments of ``rvloss.refine`` for ``refine``: the schema's defaults with
+    those of ``options`` applied (``num_threads`` from ``options["threads"]``), checked."""
+    p = _checked("compute", options)
+    return {k: v for k, v in p.items() if k not in LOSS_ONLY}
 
 
 def cluster_labels(lidar: np.ndarray, ground: np.ndarray, options: dict) -> np.ndarray:
@@ -114,9 +143,7 @@ def cluster_labels(lidar: np.ndarray, ground: np.ndarray, options: dict) -> np.n
     pts = np.ascontiguousarray(lidar[~ground], dtype=np.float64)
     if len(pts) < 2:  # no cluster of fewer than two points: all noise
         return out
-    labels = np.asarray(
-        rvloss.hdbscan(pts, **cluster_params(options), num_threads=_threads(options))
-    )
+    labels = np.asarray(rvloss.hdbscan(pts, **_checked("hdbscan", options, CLUSTER_PRESET)))
     if labels.size and labels.max() + 1 > np.iinfo(np.int16).max:
         raise FrameError(f"{labels.max() + 1} clusters do not fit the int16 'cluster' dataset")
     out[~ground] = (labels + 1).astype(np.int16)
@@ -296,11 +323,8 @@ class Refine(Command):
         return {
             **super().provenance(),
             "flow_key": o["flow_key"],
-            "voting_step": o.get("voting_step", 0.01),
-            "k": o.get("k", 10),
+            **{k: v for k, v in refine_params(o).items() if k not in NOT_RECORDED},
             "cluster_key": o.get("cluster_key", "cluster"),
-            "selection": o.get("selection", "votes"),
-            "rigid_model": o.get("rigid_model", "translation"),
             **cluster_params(o),
         }
 
@@ -317,17 +341,7 @@ class Refine(Command):
                 raise FrameError("the following frame has no non-ground points", keys[i + 1])
             if self._workspace is None:  # kept across the frames of a scene: fewer allocations
                 self._workspace = rvloss.Workspace()
-            r, fr = self._workspace.refine(
-                a["p0"],
-                a["p1"],
-                a["f0"],
-                a["c0"],
-                voting_step=o.get("voting_step", 0.01),
-                k=o.get("k", 10),
-                selection=o.get("selection", "votes"),
-                rigid_model=o.get("rigid_model", "translation"),
-                num_threads=_threads(o),
-            )
+            r, fr = self._workspace.refine(a["p0"], a["p1"], a["f0"], a["c0"], **refine_params(o))
             rigid[ng0] = np.asarray(r) + a["ego_flow"][ng0]
             free[ng0] = np.asarray(fr) + a["ego_flow"][ng0]
         # Ground points keep the stored flow (OpenSceneFlow stores the ego-motion flow there).
