@@ -66,6 +66,15 @@ auto translate(F&& f) -> decltype(f()) {
   }
 }
 
+/// Throws rvloss::invalid_argument naming the clouds unless `loss` is finite: the inputs were
+/// checked finite before the call, so a NaN means they were written to while it ran.
+inline void check_finite_loss(double loss) {
+  if (!std::isfinite(loss))
+    throw rvloss::invalid_argument(
+        "P0, P1, F0", "the loss is not finite: the inputs were modified during the call (they "
+                      "must not be written to until it returns)");
+}
+
 /// C++ argument name -> Python argument name (the clustering and metrics bindings).
 using Names = std::initializer_list<std::pair<const char*, const char*>>;
 

@@ -49,6 +49,7 @@ class PyWorkspace {
       nb::gil_scoped_release nogil;
       const std::lock_guard<std::mutex> lock(mutex_);
       const auto& kept = get<S>().compute(P0.map(), P1.map(), F0.map(), l0.map(), l1.map(), opt);
+      check_finite_loss(kept.loss);
       return std::move(const_cast<rvloss::Result<S>&>(kept));
     });
     return wrap(std::move(r));

@@ -401,3 +401,46 @@ def test_hdbscan_class_has_every_option_with_the_schema_default():
         if bad is not None:
             with pytest.raises((ValueError, TypeError), match=f"^{name}: "):
                 rvloss.HDBSCAN(**{name: bad}).fit(P)
+
+
+@pytest.mark.parametrize("face", ["compute", "Workspace.compute"])
+def test_inputs_written_during_a_call_never_give_a_silent_nan(face):
+    """A cloud written to by another thread while a call reads it (the GIL is released) gives
+    either a finite result or a ValueError naming the inputs, never a NaN loss."""
+    import threading
+    import time
+
+    P0, P1, F0, c0, c1 = make_pair(30000, 11)
+    ws = rvloss.Workspace()
+    fn = rvloss.compute if face == "compute" else ws.compute
+    start = time.perf_counter()
+    ref = fn(P0, P1, F0, c0, c1, num_threads=1)
+    took = time.perf_counter() - start
+    outcomes = set()
+    for trial in [t % 4 for t in range(20)]:  # until a write lands mid-call (bounded)
+        if "P0, P1, F0" in outcomes:
+            break
+        for victim in (P0, P1, F0):
+            a = victim.copy()
+            args = [a if v is victim else v for v in (P0, P1, F0)]
+            go = threading.Event()
+
+            def write(a=a, delay=took * trial / 4, go=go):
+                go.wait()
+                time.sleep(delay)
+                a[:] = np.nan
+
+            t = threading.Thread(target=write)
+            t.start()
+            go.set()
+            try:
+                r = fn(*args, c0, c1, num_threads=1)
+                assert np.isfinite(r.loss) and np.isfinite(r.grad).all()
+                outcomes.add("finite")
+            except ValueError as e:
+                assert e.argument in ("P0", "P1", "F0", "P0, P1, F0"), str(e)
+                outcomes.add(e.argument)
+            finally:
+                t.join()
+    assert "P0, P1, F0" in outcomes  # the writes landed during calls: the case is exercised
+    assert np.isfinite(fn(P0, P1, F0, c0, c1, num_threads=1).loss) and np.isfinite(ref.loss)
