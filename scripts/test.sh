@@ -74,8 +74,8 @@ if [ "${1:-}" != "--sanitize" ]; then
 
   # Formatting and lint: ruff (pyproject.toml's rules) and .clang-format on the tracked sources.
   echo "test: ruff and clang-format"
-  (cd "$root" && "$(dirname "$vpy")/ruff" format --check --quiet python bench scripts tests experiments &&
-    "$(dirname "$vpy")/ruff" check --quiet python bench scripts tests experiments &&
+  (cd "$root" && "$(dirname "$vpy")/ruff" format --check --quiet python bench scripts tests experiments examples &&
+    "$(dirname "$vpy")/ruff" check --quiet python bench scripts tests experiments examples &&
     git ls-files -z '*.hpp' '*.cpp' '*.cuh' '*.cu' '*.inl' | xargs -0 clang-format --dry-run --Werror)
   echo "test: wall times: build ${t_build} s, ctest ${t_ctest} s, Python package and pytest" \
     "${t_python} s, ruff and clang-format $((SECONDS - t0)) s"

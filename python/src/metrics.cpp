@@ -23,7 +23,7 @@ m::Options convention_options(nb::handle convention) {
   value_error("convention", "expected 'official' or 'opensceneflow', got '" + c + "'");
 }
 
-/// The report as the dict of rvloss-refine --json (NaN where the JSON has null).
+/// The report as a dict (NaN for an empty bucket).
 nb::dict report_dict(const m::Report& r) {
   nb::dict three_way, bucketed, out;
   three_way["foreground_dynamic"] = r.three_way.foreground_dynamic;
@@ -113,11 +113,11 @@ constexpr const char* kValidArg =
 
 constexpr const char* kReport =
     "dict\n"
-    "    The keys of rvloss-refine --json: {'three_way': {'foreground_dynamic',\n"
+    "    Keys: {'three_way': {'foreground_dynamic',\n"
     "    'foreground_static', 'background_static', 'mean'}, 'bucketed': {'CAR',\n"
     "    'OTHER_VEHICLES', 'PEDESTRIAN', 'WHEELED_VRU', 'BACKGROUND': {'static', 'dynamic'},\n"
-    "    'mean_dynamic'}}; EPE in metres, dynamic values normalized by speed; NaN where\n"
-    "    the JSON has null (no point in that bucket).\n";
+    "    'mean_dynamic'}}; EPE in metres, dynamic values normalized by speed; NaN for an\n"
+    "    empty bucket (no point in it).\n";
 
 constexpr const char* kConvention =
     "convention : {'official', 'opensceneflow'}, default 'official'\n"

@@ -278,7 +278,7 @@ def _independent_refine(path: Path, flow_key: str, cluster_key: str = "cluster")
     return out
 
 
-def test_refine_bit_identical_to_rvloss_refine(reference):
+def test_refine_bit_identical_to_an_independent_recipe(reference):
     n = 0
     for path in scene_files(reference):
         expected = _independent_refine(path, FLOW)
@@ -323,7 +323,7 @@ def test_refine_computes_missing_clusters_like_cluster(data, reference, tmp_path
                 assert np.asarray(v).tobytes() == np.asarray(db[k]).tobytes(), k
 
 
-def test_refine_on_av2_demo_matches_rvloss_refine(tmp_path):
+def test_refine_on_av2_demo_matches_an_independent_recipe(tmp_path):
     if not (AV2_DEMO / "pc0.npy").exists():
         pytest.skip(f"{AV2_DEMO} not found (the av2-demo cases need ../shared/data/av2-demo)")
     d = tmp_path / "av2"

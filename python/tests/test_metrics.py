@@ -1,5 +1,5 @@
 """rvloss.metrics.evaluate and rvloss.metrics.Accumulator: bit-identical to the C++ tool
-(metrics_dump, the JSON of rvloss-refine --json) for one frame and pooled over several."""
+(metrics_dump, the report as JSON) for one frame and pooled over several."""
 
 import json
 import math
