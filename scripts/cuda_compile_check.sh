@@ -4,7 +4,7 @@
 # and sm_90, with -Xcompiler -Wall and every nvcc
 # warning an error. No GPU is needed (nothing runs on one). Skips, saying so, without nvcc.
 # Environment: CUDACXX (nvcc), BUILD (build folder, default build/cuda-check), RVLOSS_CUDA_ARCHS
-# (default "80;90"; .ci/run checks 90 only, the H100/H200 of bench/cuda/gpu_check.sh).
+# (default "80;90", as .ci/run checks them).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 nvcc=${CUDACXX:-$(command -v nvcc || echo /usr/local/cuda/bin/nvcc)}

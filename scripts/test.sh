@@ -31,8 +31,7 @@ if [ "${1:-}" = "--sanitize" ]; then
 else
   build="$root/build/release"
   flags=(-DCMAKE_BUILD_TYPE=Release -DRVLOSS_BUILD_BENCH=ON)
-  # RVLOSS_CTEST_EXCLUDE=REGEX leaves those tests out of the plain pass (.ci/run: the consumer
-  # build against nanoflann 1.12.1, which its sanitizer pass builds the whole suite against).
+  # RVLOSS_CTEST_EXCLUDE=REGEX leaves those tests out of the plain pass (for quick local reruns).
   ctest_args=()
   [ -n "${RVLOSS_CTEST_EXCLUDE:-}" ] && ctest_args=(-E "$RVLOSS_CTEST_EXCLUDE")
 fi
