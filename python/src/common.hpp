@@ -71,8 +71,9 @@ auto translate(F&& f) -> decltype(f()) {
 inline void check_finite_loss(double loss) {
   if (!std::isfinite(loss))
     throw rvloss::invalid_argument(
-        "P0, P1, F0", "the loss is not finite: the inputs were modified during the call (they "
-                      "must not be written to until it returns)");
+        "P0, P1, F0",
+        "the loss is not finite: the inputs were modified during the call (they "
+        "must not be written to until it returns)");
 }
 
 /// C++ argument name -> Python argument name (the clustering and metrics bindings).

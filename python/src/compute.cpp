@@ -50,8 +50,7 @@ PyResult compute_as(const CloudInputs& in, nb::handle c0, nb::handle c1,
   const Labels l0(c0, "c0"), l1(c1, "c1");
   rvloss::Result<S> r = translate([&] {
     nb::gil_scoped_release nogil;
-    rvloss::Result<S> out =
-        rvloss::compute(P0.map(), P1.map(), F0.map(), l0.map(), l1.map(), opt);
+    rvloss::Result<S> out = rvloss::compute(P0.map(), P1.map(), F0.map(), l0.map(), l1.map(), opt);
     check_finite_loss(out.loss);
     return out;
   });
