@@ -24,7 +24,6 @@ import importlib
 import re
 import time
 import warnings
-from typing import Any
 
 import torch
 from torch import Tensor
@@ -199,9 +198,9 @@ class _DeviceLoss(torch.autograd.Function):
         return (None if grad is None else grad.to(flow.dtype)), None
 
 
-def run(samples, batched: bool, opts: dict) -> tuple[Tensor, dict[str, Any]]:
-    """rvloss.torch's (loss, aux) of samples voted on their device, one after another on the
-    device's current stream."""
+def run(samples, opts: dict) -> tuple[list, list, list]:
+    """Each sample voted on its device, one after another on the device's current stream: the
+    per-sample losses, terms (dicts) and votes that rvloss.torch gathers into (loss, aux)."""
     losses, terms, voted = [], [], []
     for s in samples:
         v = _vote(s, opts)
@@ -209,11 +208,4 @@ def run(samples, batched: bool, opts: dict) -> tuple[Tensor, dict[str, Any]]:
         voted.append(v)
         losses.append(loss)
         terms.append(dict(zip(_TERMS, values)))
-    if not batched:
-        aux: dict[str, Any] = dict(terms[0])
-        aux["pseudo_labels"], aux["timings"] = voted[0].pseudo_labels, voted[0].timings
-        return losses[0], aux
-    aux = {name: torch.stack([t[name] for t in terms]).mean() for name in terms[0]}
-    aux["pseudo_labels"] = [v.pseudo_labels for v in voted]
-    aux["timings"] = [v.timings for v in voted]
-    return torch.stack(losses).mean(), aux
+    return losses, terms, voted

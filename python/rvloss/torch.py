@@ -472,13 +472,14 @@ _TERMS = ("rigid0", "free0", "rigid1", "free1")
 
 def _run(samples: Sequence[_Sample], batched: bool, opts: dict, workspaces=None):
     if _device.routes(samples):  # CUDA tensors and the CUDA module built: vote on the device
-        return _device.run(samples, batched, opts)
-    voted = _vote_all(samples, opts, workspaces)
-    losses, terms = [], []
-    for s, v in zip(samples, voted):
-        loss, *values = _VotedLoss.apply(s.flow, v)
-        losses.append(loss)
-        terms.append(dict(zip(_TERMS, values)))
+        losses, terms, voted = _device.run(samples, opts)
+    else:
+        voted = _vote_all(samples, opts, workspaces)
+        losses, terms = [], []
+        for s, v in zip(samples, voted):
+            loss, *values = _VotedLoss.apply(s.flow, v)
+            losses.append(loss)
+            terms.append(dict(zip(_TERMS, values)))
     if not batched:
         aux: dict[str, Any] = dict(terms[0])
         aux["pseudo_labels"], aux["timings"] = voted[0].pseudo_labels, voted[0].timings
