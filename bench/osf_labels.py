@@ -24,8 +24,6 @@ usage: osf_labels.py [--scenes 3] [--frames 6] [--dynamic 0.05] [--av2 DIR | --n
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -33,7 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import rvloss
-from rvloss.datasets import synthetic
+from osf_scenes import clustered_scenes
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -91,20 +89,7 @@ def main() -> int:
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="osf_labels_") as tmp:
-        data = Path(tmp) / "synthetic"
-        synthetic.write_dataset(data, args.scenes, synthetic.SceneSpec(frames=args.frames))
-        sets = [("synthetic", data)]
-        if args.av2 is not None:
-            demo = Path(tmp) / "av2"
-            demo.mkdir()
-            synthetic.write_av2_demo_scene(demo / "demo.h5", args.av2)
-            sets.append(("av2-demo", demo))
-        for _, d in sets:
-            subprocess.run(
-                [sys.executable, "-m", "rvloss", "cluster", str(d), "--quiet"],
-                check=True,
-                env=dict(os.environ),
-            )
+        sets = clustered_scenes(Path(tmp), args.scenes, args.frames, args.av2)
         print(
             f"{'scenes':<28} {'frames':>6} {'non-ground':>10} {'in clusters: cluster':>22}"
             f" {'in clusters: seflow_auto':>26}"

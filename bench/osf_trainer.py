@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,7 +36,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-from rvloss.datasets import synthetic
+from osf_scenes import clustered_scenes
 from rvloss.opensceneflow import cluster_auto, make_loss, to_rvloss_labels
 from rvloss.torch import rvloss
 
@@ -134,20 +133,7 @@ def main() -> int:
     fn = make_loss()
 
     with tempfile.TemporaryDirectory(prefix="osf_trainer_") as tmp:
-        data = Path(tmp) / "synthetic"
-        synthetic.write_dataset(data, 3, synthetic.SceneSpec(frames=6))
-        sets = [("synthetic", data)]
-        if args.av2 is not None:
-            demo = Path(tmp) / "av2"
-            demo.mkdir()
-            synthetic.write_av2_demo_scene(demo / "demo.h5", args.av2)
-            sets.append(("av2-demo", demo))
-        for _, d in sets:
-            subprocess.run(
-                [sys.executable, "-m", "rvloss", "cluster", str(d), "--quiet"],
-                check=True,
-                env=dict(os.environ),
-            )
+        sets = clustered_scenes(Path(tmp), 3, 6, args.av2)
         print(f"torch threads: {torch.get_num_threads()}, os.cpu_count(): {os.cpu_count()}")
         print(
             f"{'pairs':<10} {'points/sample':>13} {'trainer':>8} {'batch':>5}"
