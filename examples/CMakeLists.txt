@@ -23,12 +23,12 @@ if(RVLOSS_BUILD_TESTS)
   foreach(tool demo train)
     add_test(NAME ${tool}_help
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--help" -DRC=0
-                     "-DMATCH=Usage: rvloss_${tool}@@--threads INT:NONNEGATIVE=0 +worker threads"
+                     "-DMATCH=Usage: rvloss_${tool}@@--num-threads,--threads INT=0[^A-Za-z]+Worker threads@@--max-votes INT="
                      -P ${expect})
     # A bad value: a message naming the option and pointing at --help, exit 2.
     add_test(NAME ${tool}_bad_value
              COMMAND ${CMAKE_COMMAND} "-DCOMMAND=$<TARGET_FILE:rvloss_${tool}>@@--k@@2.5" -DRC=2
-                     "-DMATCH=Could not convert: --k = 2.5@@Run with --help"
+                     "-DMATCH=k: expected an integer, got .2.5.@@Run with --help"
                      "-DNO_MATCH=Usage: rvloss_" -P ${expect})
   endforeach()
   add_test(NAME demo_synthetic

@@ -4,8 +4,10 @@
 
 #include <CLI/CLI.hpp>
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <rvloss/io/npy.hpp>
+#include <rvloss/options_schema.hpp>
 #include <rvloss/rvloss.hpp>
 #include <string>
 
@@ -24,6 +26,47 @@ struct Common {
   rvloss::Options opt;
 };
 
+/// CLI11's type name of a schema row: INT, FLOAT, BOOL or {a,b}.
+template <class S, class T>
+std::string type_name(const rvloss::Field<S, T>& f) {
+  using Row = rvloss::Field<S, T>;
+  if constexpr (Row::kind == rvloss::OptionKind::choice) {
+    std::string s = "{";
+    for (std::size_t i = 0; i < f.num_choices; ++i)
+      s += (i ? "," : "") + std::string(f.choices[i].name);
+    return s + "}";
+  } else {
+    return Row::kind == rvloss::OptionKind::boolean ? "BOOL"
+           : Row::kind == rvloss::OptionKind::real  ? "FLOAT"
+                                                    : "INT";
+  }
+}
+
+/// One option per row of rvloss's options schema (rvloss/options_schema.hpp), named after it
+/// (--voting-step, --k, ..., --num-threads; --step and --threads are the short names), with the
+/// row's default and doc, each value parsed and checked by rvloss::set_option.
+inline void add_schema_options(CLI::App& app, rvloss::Options& opt) {
+  rvloss::for_each_field<rvloss::Options>([&](const auto& f) {
+    const std::string name = f.name;
+    std::string flags = "--" + name;
+    std::replace(flags.begin(), flags.end(), '_', '-');
+    if (name == "voting_step") flags += ",--step";
+    if (name == "num_threads") flags += ",--threads";
+    app.add_option_function<std::string>(
+           flags,
+           [&opt, name](const std::string& text) {
+             try {
+               rvloss::set_option(opt, name, text);
+             } catch (const rvloss::invalid_argument& e) {
+               throw CLI::ValidationError(e.what());
+             }
+           },
+           f.doc)
+        ->default_str(rvloss::value_text(f, opt.*f.member))
+        ->type_name(type_name(f));
+  });
+}
+
 /// Declares the common options on `app`.
 inline void add_common(CLI::App& app, Common& c) {
   app.option_defaults()->always_capture_default();
@@ -35,10 +78,7 @@ inline void add_common(CLI::App& app, Common& c) {
       ->check(CLI::IsMember({"hdbscan", "dbscan"}));
   app.add_option("--eps", c.eps, "DBSCAN radius in metres")->check(CLI::PositiveNumber);
   app.add_option("--min-points", c.min_points, "DBSCAN core points")->check(CLI::PositiveNumber);
-  app.add_option("--k", c.opt.k, "stage-1 candidates per cluster")->check(CLI::PositiveNumber);
-  app.add_option("--step", c.opt.voting_step, "voting step in metres")->check(CLI::PositiveNumber);
-  app.add_option("--threads", c.opt.num_threads, "worker threads, 0 = all cores")
-      ->check(CLI::NonNegativeNumber);
+  add_schema_options(app, c.opt);
   app.add_option("--seed", c.seed, "seed of the synthetic scene");
   app.add_option("--png", c.png, "bird's-eye view of the flows side by side (PNG)");
 }
