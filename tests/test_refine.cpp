@@ -109,8 +109,12 @@ TEST_CASE(
       for (std::size_t h = 0; h < hints.size(); ++h) {
         rvloss::Points<double> rigid, free;
         rvloss::Timings t;
-        rvloss::detail::runoff(s.P0, tree, s.F0, plan, rvloss::DefaultPolicy{}, threads, rigid,
-                               free, t, orders[k], hints[h], storage);
+        const rvloss::DefaultPolicy policy;
+        const rvloss::Options rule;
+        rvloss::detail::runoff(s.P0, tree, s.F0,
+                               rvloss::detail::RunoffSetup<rvloss::DefaultPolicy>{
+                                   plan, policy, threads, orders[k], hints[h], rule},
+                               rvloss::detail::RunoffOutput<double>{rigid, free, t, storage});
         if (k == 0 && threads == 1 && h == 0) {
           rigid0 = rigid;
           free0 = free;

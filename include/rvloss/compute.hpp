@@ -177,8 +177,8 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
     s.tree0.leaf_order(s.order0);
   else
     s.order0 = spatial_order(P0);
-  runoff(P0, s.tree1, F0, plan0, policy, nt, r.rigid0, r.free0, t, s.order0, s.hints0, s.runoff,
-         opt);
+  runoff(P0, s.tree1, F0, RunoffSetup<Policy>{plan0, policy, nt, s.order0, s.hints0, opt},
+         RunoffOutput<Scalar>{r.rigid0, r.free0, t, s.runoff});
   if (!keep) {
     s.runoff = RunoffStorage<Scalar>();
     s.tree1.clear();
@@ -194,8 +194,8 @@ void compute_into(ComputeStorage<Scalar>& s, bool keep, const CloudP0& P0, const
   }
 
   if (bidirectional) {
-    runoff(P1, s.tree0, r.flow1, plan1, policy, nt, r.rigid1, r.free1, t, s.order1, s.nn, s.runoff,
-           opt);
+    runoff(P1, s.tree0, r.flow1, RunoffSetup<Policy>{plan1, policy, nt, s.order1, s.nn, opt},
+           RunoffOutput<Scalar>{r.rigid1, r.free1, t, s.runoff});
     const StageTimer timer(t.loss);
     loss += direction_loss(r.flow1, r.rigid1, r.free1, opt.rigid_weight, opt.free_weight, &s.grad1,
                            &terms);

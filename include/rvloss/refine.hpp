@@ -46,8 +46,9 @@ void refine_into(KdTree<Scalar>& tree1, RunoffStorage<Scalar>& storage, RefineRe
     const StageTimer timer(r.timings.trees);
     tree1.rebuild(P1, keep);
   }
-  runoff(P0, tree1, F0, plan, policy, opt.num_threads, r.rigid, r.free, r.timings,
-         spatial_order(P0), {}, storage, opt);
+  const std::vector<std::uint32_t> order = spatial_order(P0), no_hints;
+  runoff(P0, tree1, F0, RunoffSetup<Policy>{plan, policy, opt.num_threads, order, no_hints, opt},
+         RunoffOutput<Scalar>{r.rigid, r.free, r.timings, storage});
 }
 
 }  // namespace detail

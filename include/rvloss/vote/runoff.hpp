@@ -271,26 +271,54 @@ std::size_t free_form(const KdTree<Scalar>& Q, const VotePlan& plan, bool keep_n
   return queries;
 }
 
-/// Runoff vote of `P` guided by `G` against the tree `Q`, with the clusters and parameters of
-/// `plan` (the paper's Fig. 2, one direction): guided stage-1 vote, candidates by NMS and
-/// top-k, stage-2 vote of every point under every candidate, the rigid flow T per cluster, the
-/// free-form flow NN(P + T) - P, and with RigidModel::se2 the yaw fit. Writes rows of `rigid`
-/// and `free` (#P by 3) and adds stage times to `t`. Points are visited cluster by cluster in the
-/// order of `spatial` (see visit_order()); `hints` (per row of P, indices into Q near P_i + G_i,
-/// kNoHint = none; empty = none) seed stage 1, and `s` holds the buffers (reused from earlier
-/// calls). The results depend on none of them.
+/// What a runoff vote reads beside its clouds: the clusters and per-cluster parameters of
+/// `plan` with their `policy`, the worker `threads`, the query order `spatial` (rows of P in a
+/// spatially coherent order, see visit_order(); empty = index order), the stage-1 `hints` (per
+/// row of P, indices into Q near P_i + G_i, kNoHint = none; empty = none) and the `rule`
+/// (Options::selection, rigid_model and the se2 settings; the defaults are the paper's). The
+/// results depend on neither `threads`, `spatial` nor `hints`.
+template <class Policy>
+struct RunoffSetup {
+  const VotePlan& plan;
+  const Policy& policy;
+  int threads;
+  const std::vector<std::uint32_t>& spatial;
+  const std::vector<std::uint32_t>& hints;
+  const Options& rule;
+};
+
+/// Where a runoff vote writes: the rows of `rigid` and `free` (#P by 3), the stage times added
+/// to `timings`, and the buffers `storage` (reused from earlier calls).
+template <class Scalar>
+struct RunoffOutput {
+  Points<Scalar>& rigid;
+  Points<Scalar>& free;
+  Timings& timings;
+  RunoffStorage<Scalar>& storage;
+};
+
+/// Runoff vote of `P` guided by `G` against the tree `Q` (the paper's Fig. 2, one direction):
+/// guided stage-1 vote, candidates by NMS and top-k, stage-2 vote of every point under every
+/// candidate, the rigid flow T per cluster, the free-form flow NN(P + T) - P, and with
+/// RigidModel::se2 the yaw fit.
 ///
 /// Every per-point array is kept in visiting order ("slots": cluster c owns the slots
 /// [offsets[c], offsets[c + 1])), the points are copied into that order once, and answers are
 /// tree positions, so the passes read memory in order; every NN query is seeded with a nearby
-/// earlier answer. `rule` gives the selection and the rigid model (Options::selection,
-/// rigid_model and the se2 settings; the defaults are the paper's).
+/// earlier answer.
 template <class Scalar, class CloudP, class CloudG, class Policy>
-void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G, const VotePlan& plan,
-            const Policy& policy, int threads, Points<Scalar>& rigid, Points<Scalar>& free,
-            Timings& t, const std::vector<std::uint32_t>& spatial,
-            const std::vector<std::uint32_t>& hints, RunoffStorage<Scalar>& s,
-            const Options& rule = Options{}) {
+void runoff(const CloudP& P, const KdTree<Scalar>& Q, const CloudG& G,
+            const RunoffSetup<Policy>& setup, const RunoffOutput<Scalar>& out) {
+  const VotePlan& plan = setup.plan;
+  const Policy& policy = setup.policy;
+  const Options& rule = setup.rule;
+  const std::vector<std::uint32_t>& spatial = setup.spatial;
+  const std::vector<std::uint32_t>& hints = setup.hints;
+  Points<Scalar>& rigid = out.rigid;
+  Points<Scalar>& free = out.free;
+  Timings& t = out.timings;
+  RunoffStorage<Scalar>& s = out.storage;
+  const int threads = setup.threads;
   const std::size_t n_slots = plan.clusters.order.size();
   const int nt = resolve_threads(threads);
   require(hints.empty() || hints.size() == n_slots, "hints", "has ", hints.size(),
