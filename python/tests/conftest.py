@@ -45,6 +45,28 @@ def pytest_make_collect_report(collector):
         report.longrepr = f"skipped in CI (CI=true), which counts as a failure: {reason}"
 
 
+# The dataset tools' tests (test_datasets*.py): one pristine OpenSceneFlow-layout dataset per
+# session, and the same after a serial `cluster` then `refine`.
+@pytest.fixture(scope="session")
+def base(tmp_path_factory) -> Path:
+    return tmp_path_factory.getbasetemp()
+
+
+@pytest.fixture(scope="session")
+def data(base) -> Path:
+    import datasets_util
+
+    return datasets_util.pristine(base)
+
+
+@pytest.fixture(scope="session")
+def reference(base, data) -> Path:
+    """The pristine dataset after a serial ``cluster`` then ``refine``."""
+    import datasets_util
+
+    return datasets_util.reference(base, data)
+
+
 class Tools:
     """Runs the C++ dump executables in a folder of the test's own."""
 

@@ -42,22 +42,6 @@ FLOW = "flow_est"
 OUTPUTS = (f"{FLOW}_rvloss_rigid", f"{FLOW}_rvloss_free")
 
 
-@pytest.fixture(scope="session")
-def base(tmp_path_factory) -> Path:
-    return tmp_path_factory.getbasetemp()
-
-
-@pytest.fixture(scope="session")
-def data(base) -> Path:
-    return pristine(base)
-
-
-@pytest.fixture(scope="session")
-def reference(base, data) -> Path:
-    """The pristine dataset after a serial ``cluster`` then ``refine``."""
-    return datasets_util.reference(base, data)
-
-
 # --- the layout and the frame/pose convention ---------------------------------------------
 
 

@@ -21,24 +21,9 @@ from pathlib import Path
 
 import datasets_util
 import pytest
-from datasets_util import REPO, copy, pristine, run_cli, same_bytes, scene_files, temp_files
+from datasets_util import REPO, copy, run_cli, same_bytes, scene_files, temp_files
 
 FLOW = "flow_est"
-
-
-@pytest.fixture(scope="session")
-def base(tmp_path_factory) -> Path:
-    return tmp_path_factory.getbasetemp()
-
-
-@pytest.fixture(scope="session")
-def data(base) -> Path:
-    return pristine(base)
-
-
-@pytest.fixture(scope="session")
-def reference(base, data) -> Path:
-    return datasets_util.reference(base, data)
 
 
 def _free_port() -> int:
@@ -195,11 +180,9 @@ def test_ray_eval_equals_serial_eval(ray_address, reference, tmp_path):
     assert set(ray["results"]) == {FLOW, f"{FLOW}_rvloss_rigid", f"{FLOW}_rvloss_free"}
 
 
-def test_ray_without_address_uses_ray_address(ray_address, base, data, tmp_path):
-    """``--ray`` without an address calls ``ray.init()``: a local instance of its own, or, as
-    Ray does, the cluster named by RAY_ADDRESS (used here, so that the tests start Ray once)."""
-    d = copy(data, tmp_path / "d")
-    env = {**os.environ, "RAY_ADDRESS": ray_address}
+def _cluster_scene_000_with_ray(base, data, d, env) -> None:
+    """`rvloss cluster d --ray --scenes scene_000` under `env`: exit 0 and scene_000 byte for
+    byte as a serial run clusters it."""
     p = subprocess.run(
         datasets_util.rvloss_cmd("cluster", d, "--ray", "--scenes", "scene_000", "--quiet"),
         capture_output=True,
@@ -210,9 +193,18 @@ def test_ray_without_address_uses_ray_address(ray_address, base, data, tmp_path)
         check=False,
     )
     assert p.returncode == 0, p.stderr
-    clustered = datasets_util.clustered(base, data)
-    assert same_bytes(d / "scene_000.h5", clustered / "scene_000.h5")
-    assert not same_bytes(d / "scene_001.h5", clustered / "scene_001.h5")  # not in --scenes
+    assert same_bytes(d / "scene_000.h5", datasets_util.clustered(base, data) / "scene_000.h5")
+
+
+def test_ray_without_address_uses_ray_address(ray_address, base, data, tmp_path):
+    """``--ray`` without an address calls ``ray.init()``: a local instance of its own, or, as
+    Ray does, the cluster named by RAY_ADDRESS (used here, so that the tests start Ray once)."""
+    d = copy(data, tmp_path / "d")
+    env = {**os.environ, "RAY_ADDRESS": ray_address}
+    _cluster_scene_000_with_ray(base, data, d, env)
+    assert not same_bytes(
+        d / "scene_001.h5", datasets_util.clustered(base, data) / "scene_001.h5"
+    )  # not in --scenes
 
 
 def test_ray_threads_beyond_the_cluster_fail_fast(ray_address, data, tmp_path):
@@ -254,15 +246,4 @@ def test_ray_local_instance_on_a_fresh_machine(base, data, tmp_path):
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
     env.update(HOME=str(home), RAY_USAGE_STATS_ENABLED="0")
-    p = subprocess.run(
-        datasets_util.rvloss_cmd("cluster", d, "--ray", "--scenes", "scene_000", "--quiet"),
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        env=env,
-        timeout=300,
-        check=False,
-    )
-    assert p.returncode == 0, p.stderr
-    clustered = datasets_util.clustered(base, data)
-    assert same_bytes(d / "scene_000.h5", clustered / "scene_000.h5")
+    _cluster_scene_000_with_ray(base, data, d, env)

@@ -24,7 +24,6 @@ import rvloss
 from datasets_util import (
     REPO,
     copy,
-    pristine,
     read_all,
     run_cli,
     rvloss_cmd,
@@ -39,23 +38,8 @@ RIGID, FREE = f"{FLOW}_rvloss_rigid", f"{FLOW}_rvloss_free"
 
 
 @pytest.fixture(scope="session")
-def base(tmp_path_factory) -> Path:
-    return tmp_path_factory.getbasetemp()
-
-
-@pytest.fixture(scope="session")
-def data(base) -> Path:
-    return pristine(base)
-
-
-@pytest.fixture(scope="session")
 def clustered(base, data) -> Path:
     return datasets_util.clustered(base, data)
-
-
-@pytest.fixture(scope="session")
-def reference(base, data) -> Path:
-    return datasets_util.reference(base, data)
 
 
 def _snapshot(d: Path) -> dict[str, bytes]:

@@ -208,18 +208,7 @@ def test_terms_gradient_is_the_cores():
 def test_timings_are_complete_and_refine_returns_them():
     P0, P1, F0, c0, c1 = make_pair(800, 5)
     r = rvloss.compute(P0, P1, F0, c0, c1, rigid_model="se2")
-    assert {
-        "trees",
-        "stage1",
-        "vote1",
-        "stage2",
-        "free",
-        "se2",
-        "backward_nn",
-        "loss",
-        "total",
-    } <= set(r.timings)
-    assert r.timings["se2"] > 0
+    assert r.timings["se2"] > 0  # the key set: test_compute.py
     out = rvloss.refine(P0, P1, F0, c0)
     rigid, free = out
     assert len(out) == 2 and out[0] is out.rigid and out[-1] is out.free
