@@ -56,11 +56,15 @@ struct DeviceInputs {
   const std::int32_t* c1 = nullptr;  ///< cluster labels of P1 (L1); unused by refine()
 };
 
-/// Caller-owned device outputs of compute(). `loss` and `grad` are required; a null pseudo-label
-/// pointer means "not wanted". The backward ones are written only when opt.bidirectional.
+/// Caller-owned device outputs of compute(). `loss` and `grad` are required; a null `terms` or
+/// pseudo-label pointer means "not wanted". The backward pseudo labels are written only when
+/// opt.bidirectional.
 struct DeviceOutputs {
   float* loss = nullptr;       ///< 1 value: loss0 + loss1
   float* grad = nullptr;       ///< dloss/dF0, L0 x 3
+  double* terms = nullptr;     ///< 4 values: rigid0, free0, rigid1, free1 (rvloss::LossTerms:
+                               ///< unweighted means, metres; rigid1 = free1 = 0 when not
+                               ///< bidirectional)
   float* rigid0 = nullptr;     ///< T0'', L0 x 3 (z = 0)
   float* free0 = nullptr;      ///< F0'', L0 x 3
   float* flow1 = nullptr;      ///< F1 = -F0[nn], L1 x 3
@@ -107,7 +111,8 @@ class DeviceArray {
 /// Device outputs of compute() owned by the result (shapes of DeviceOutputs; backward arrays
 /// empty when not bidirectional).
 struct DeviceResult {
-  float loss = 0;  ///< on the host
+  float loss = 0;   ///< on the host
+  LossTerms terms;  ///< the unweighted terms of the loss, on the host
   DeviceArray<float> grad, rigid0, free0, flow1, rigid1, free1;
   DeviceArray<std::int32_t> nn;
 };
@@ -239,11 +244,17 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
     const Grid g1(ws, in.P1, nullptr, L1);
     runoff(ws, in.P0, in.F0, in.c0, L0, g1.view(), step, k, rigid0, free0, consistency);
   }
-  Buffer<double> term0(ws, L0), grad0(ws, 3ull * L0), partial0(ws, sum_blocks(L0));
+  // With the terms wanted, each direction's per-point values are 3 arrays in one buffer (the
+  // loss's, |F - T|, |F - FF|), summed by one block_sums() into 3 runs of partials.
+  const std::uint64_t arrays = out.terms ? 3 : 1;
+  Buffer<double> term0(ws, arrays * L0), grad0(ws, 3ull * L0),
+      partial0(ws, arrays * sum_blocks(L0));
   thrust::for_each(pol, first, first + L0,
                    DirectionTerms{in.F0, rigid0, free0, opt.rigid_weight, opt.free_weight,
-                                  1.0 / static_cast<double>(L0), term0.get(), grad0.get()});
-  block_sums(ws, term0.get(), L0, partial0.get());
+                                  1.0 / static_cast<double>(L0), term0.get(), grad0.get(),
+                                  out.terms ? term0.get() + L0 : nullptr,
+                                  out.terms ? term0.get() + 2ull * L0 : nullptr});
+  block_sums(ws, term0.get(), L0, partial0.get(), arrays);
 
   Buffer<double> term1, grad1, partial1;
   Buffer<std::uint32_t> nn_sorted, j_sorted;
@@ -266,13 +277,15 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
       const Grid g0(ws, in.P0, nullptr, L0);
       runoff(ws, in.P1, flow1, in.c1, L1, g0.view(), step, k, rigid1, free1, consistency);
     }
-    term1 = Buffer<double>(ws, L1);
+    term1 = Buffer<double>(ws, arrays * L1);
     grad1 = Buffer<double>(ws, 3ull * L1);
-    partial1 = Buffer<double>(ws, sum_blocks(L1));
+    partial1 = Buffer<double>(ws, arrays * sum_blocks(L1));
     thrust::for_each(pol, first, first + L1,
                      DirectionTerms{flow1, rigid1, free1, opt.rigid_weight, opt.free_weight,
-                                    1.0 / static_cast<double>(L1), term1.get(), grad1.get()});
-    block_sums(ws, term1.get(), L1, partial1.get());
+                                    1.0 / static_cast<double>(L1), term1.get(), grad1.get(),
+                                    out.terms ? term1.get() + L1 : nullptr,
+                                    out.terms ? term1.get() + 2ull * L1 : nullptr});
+    block_sums(ws, term1.get(), L1, partial1.get(), arrays);
     nn_sorted = Buffer<std::uint32_t>(ws, L1);
     j_sorted = Buffer<std::uint32_t>(ws, L1);
     thrust::transform(pol, nn, nn + L1, nn_sorted.get(), ToUnsigned{});
@@ -283,10 +296,11 @@ inline void compute(const DeviceInputs& in, const DeviceOutputs& out, const Opti
   thrust::for_each(
       pol, first, first + L0,
       AssembleGradient{grad0.get(), nn_sorted.get(), j_sorted.get(), l1, grad1.get(), out.grad});
-  thrust::for_each(pol, first, first + 1,
-                   FinishLoss{partial0.get(), sum_blocks(L0), 1.0 / static_cast<double>(L0),
-                              partial1.get(), opt.bidirectional ? sum_blocks(L1) : 0,
-                              l1 ? 1.0 / static_cast<double>(L1) : 0.0, out.loss});
+  thrust::for_each(
+      pol, first, first + 1,
+      FinishLoss{partial0.get(), sum_blocks(L0), 1.0 / static_cast<double>(L0), partial1.get(),
+                 opt.bidirectional ? sum_blocks(L1) : 0, l1 ? 1.0 / static_cast<double>(L1) : 0.0,
+                 out.loss, out.terms, static_cast<double>(L0), static_cast<double>(l1)});
 }
 
 /// As above, on `stream` with a DeviceWorkspace of its own (allocates on every call: keep a
@@ -304,6 +318,7 @@ inline DeviceResult compute(const DeviceInputs& in, const Options& opt, DeviceWo
   const auto L0 = static_cast<std::size_t>(in.L0 > 0 ? in.L0 : 0);
   const auto L1 = static_cast<std::size_t>(opt.bidirectional && in.L1 > 0 ? in.L1 : 0);
   DeviceArray<float> loss(1);
+  detail::Buffer<double> terms(ws, 4);
   r.grad = DeviceArray<float>(3 * L0);
   r.rigid0 = DeviceArray<float>(3 * L0);
   r.free0 = DeviceArray<float>(3 * L0);
@@ -314,6 +329,7 @@ inline DeviceResult compute(const DeviceInputs& in, const Options& opt, DeviceWo
   DeviceOutputs out;
   out.loss = loss.data();
   out.grad = r.grad.data();
+  out.terms = terms.get();
   out.rigid0 = r.rigid0.data();
   out.free0 = r.free0.data();
   out.flow1 = r.flow1.data();
@@ -322,6 +338,9 @@ inline DeviceResult compute(const DeviceInputs& in, const Options& opt, DeviceWo
   out.nn = r.nn.data();
   compute(in, out, opt, ws);
   r.loss = detail::read(ws, loss.data());
+  double t[4];
+  detail::to_host(ws, terms.get(), 4, t);
+  r.terms = LossTerms{t[0], t[1], t[2], t[3]};
   return r;
 }
 
@@ -466,6 +485,7 @@ Result<float> compute(const CloudP0& P0, const CloudP1& P1, const CloudF0& F0,
 
   Result<float> r;
   r.loss = d.loss;
+  r.terms = d.terms;
   r.grad = detail::download_rows(ws, d.grad.data(), L0);
   r.rigid0 = detail::download_rows(ws, d.rigid0.data(), L0);
   r.free0 = detail::download_rows(ws, d.free0.data(), L0);

@@ -1,9 +1,9 @@
 #pragma once
 /// \file cuda/detail/loss.cuh
-/// Loss and gradient on the device, as loss.hpp and compute.hpp compute them: per point in
-/// double, summed in fixed blocks in index order (the same value for any thread count or
-/// schedule), and the backward gradient gathered per source point over its nn_j = i in j order
-/// after a stable sort by nn (a deterministic scatter-add: no atomics).
+/// Loss, its unweighted terms and its gradient on the device, as loss.hpp and compute.hpp
+/// compute them: per point in double, summed in fixed blocks in index order (the same value for
+/// any thread count or schedule), and the backward gradient gathered per source point over its nn_j
+/// = i in j order after a stable sort by nn (a deterministic scatter-add: no atomics).
 
 #include <thrust/binary_search.h>
 #include <thrust/execution_policy.h>
@@ -27,7 +27,9 @@ namespace detail {
 constexpr std::uint64_t kSumBlock = 2048;
 
 /// Per point i of one direction: term[i] = w_r |F_i - T_i| + w_f |F_i - FF_i| and
-/// grad[3 i ..] = inv_n (w_r u(F_i - T_i) + w_f u(F_i - FF_i)), in double.
+/// grad[3 i ..] = inv_n (w_r u(F_i - T_i) + w_f u(F_i - FF_i)), in double; where `rigid_norm`
+/// and `free_norm` are given (null = not wanted), also rigid_norm[i] = |F_i - T_i| and
+/// free_norm[i] = |F_i - FF_i| (metres).
 struct DirectionTerms {
   const float* f;
   const float* t;
@@ -35,6 +37,8 @@ struct DirectionTerms {
   double w_r, w_f, inv_n;
   double* term;
   double* grad;
+  double* rigid_norm;
+  double* free_norm;
   RVLOSS_HD void operator()(std::uint64_t i) const {
     double dr[3], df[3];
     for (int a = 0; a < 3; ++a) {
@@ -47,6 +51,10 @@ struct DirectionTerms {
     const double nf =
         ::sqrt(dadd(dadd(dmul(df[0], df[0]), dmul(df[1], df[1])), dmul(df[2], df[2])));
     term[i] = dadd(dmul(w_r, nr), dmul(w_f, nf));
+    if (rigid_norm) {
+      rigid_norm[i] = nr;
+      free_norm[i] = nf;
+    }
     double g[3] = {0.0, 0.0, 0.0};
     if (nr > 0) {
       const double s = w_r / nr;
@@ -60,24 +68,40 @@ struct DirectionTerms {
   }
 };
 
-/// partial[b] = sum of v[b * kSumBlock ..) in index order.
-struct BlockSum {
-  const double* v;
-  std::uint64_t n;
-  double* partial;
-  RVLOSS_HD void operator()(std::uint64_t b) const {
-    double s = 0;
-    const std::uint64_t end = (b + 1) * kSumBlock < n ? (b + 1) * kSumBlock : n;
-    for (std::uint64_t i = b * kSumBlock; i < end; ++i) s = dadd(s, v[i]);
-    partial[b] = s;
-  }
-};
-
 inline std::uint64_t sum_blocks(std::uint64_t n) {
   return (n + kSumBlock - 1) / kSumBlock;
 }
 
-/// loss = inv0 * sum(partial0) [+ inv1 * sum(partial1)], as float.
+/// Block sums of `arrays` arrays of `n` values each, stored one after another in `v`:
+/// partial[a * sum_blocks(n) + b] = sum of v[a * n + b * kSumBlock ..) in index order, within
+/// array a.
+struct BlockSum {
+  const double* v;
+  std::uint64_t n;
+  std::uint64_t blocks;  ///< sum_blocks(n)
+  double* partial;
+  RVLOSS_HD void operator()(std::uint64_t t) const {
+    const std::uint64_t a = t / blocks, b = t % blocks;
+    const double* x = v + a * n;
+    double s = 0;
+    const std::uint64_t end = (b + 1) * kSumBlock < n ? (b + 1) * kSumBlock : n;
+    for (std::uint64_t i = b * kSumBlock; i < end; ++i) s = dadd(s, x[i]);
+    partial[t] = s;
+  }
+};
+
+/// Sum of the block sums partial[0 .. blocks) in order.
+RVLOSS_HD inline double sum_partials(const double* partial, std::uint64_t blocks) {
+  double s = 0;
+  for (std::uint64_t b = 0; b < blocks; ++b) s = dadd(s, partial[b]);
+  return s;
+}
+
+/// loss = inv0 * sum(partial0) [+ inv1 * sum(partial1)], as float. Where `terms` is given, the
+/// partials of each direction are those of block_sums() over 3 arrays (the per-point loss terms,
+/// then |F - T|, then |F - FF|) and terms[0 .. 4) receives the unweighted means rigid0, free0,
+/// rigid1, free1 (metres, double; sum / count, as the CPU's means; the backward ones 0 without
+/// partial1).
 struct FinishLoss {
   const double* partial0;
   std::uint64_t blocks0;
@@ -86,23 +110,28 @@ struct FinishLoss {
   std::uint64_t blocks1;
   double inv1;
   float* loss;
+  double* terms;
+  double count0, count1;  ///< rows of each direction (L0, L1), for `terms`
   RVLOSS_HD void operator()(std::uint64_t) const {
-    double s0 = 0, s1 = 0;
-    for (std::uint64_t b = 0; b < blocks0; ++b) s0 = dadd(s0, partial0[b]);
-    double l = dmul(s0, inv0);
-    if (blocks1 > 0) {
-      for (std::uint64_t b = 0; b < blocks1; ++b) s1 = dadd(s1, partial1[b]);
-      l = dadd(l, dmul(s1, inv1));
-    }
+    double l = dmul(sum_partials(partial0, blocks0), inv0);
+    if (blocks1 > 0) l = dadd(l, dmul(sum_partials(partial1, blocks1), inv1));
     *loss = static_cast<float>(l);
+    if (!terms) return;
+    terms[0] = sum_partials(partial0 + blocks0, blocks0) / count0;
+    terms[1] = sum_partials(partial0 + 2 * blocks0, blocks0) / count0;
+    terms[2] = blocks1 > 0 ? sum_partials(partial1 + blocks1, blocks1) / count1 : 0.0;
+    terms[3] = blocks1 > 0 ? sum_partials(partial1 + 2 * blocks1, blocks1) / count1 : 0.0;
   }
 };
 
-/// Sums the `n` terms into partial sums (sum_blocks(n) of them).
-inline void block_sums(DeviceWorkspace& ws, const double* term, std::uint64_t n, double* partial) {
+/// Sums `arrays` arrays of `n` values each, stored one after another from `v`, into
+/// arrays * sum_blocks(n) partial sums (see BlockSum).
+inline void block_sums(DeviceWorkspace& ws, const double* v, std::uint64_t n, double* partial,
+                       std::uint64_t arrays = 1) {
+  const std::uint64_t blocks = sum_blocks(n);
   thrust::for_each(policy(ws), thrust::counting_iterator<std::uint64_t>(0),
-                   thrust::counting_iterator<std::uint64_t>(sum_blocks(n)),
-                   BlockSum{term, n, partial});
+                   thrust::counting_iterator<std::uint64_t>(arrays * blocks),
+                   BlockSum{v, n, blocks, partial});
 }
 
 /// grad_i = g0_i - sum_{j : nn_j = i, in j order} g1_j, as float (row-major L0 x 3).
