@@ -99,6 +99,28 @@ void check_parity(const rvloss::Result<float>& cpu, const rvloss::Result<float>&
         1e-6f * (1 + cpu.grad.cwiseAbs().maxCoeff()));
 }
 
+/// The device's unweighted terms against the CPU's and against the loss they make up. The CPU
+/// sums each term pairwise in numpy's order (vote/loss.hpp, detail::BlockedSum), the device in
+/// fixed blocks in index order (cuda/detail/loss.cuh): the same norms, summed in another order,
+/// so the two agree to ~1e-12 relative, not to the bit.
+void check_terms(const rvloss::Result<float>& cpu, const rvloss::Result<float>& dev,
+                 const rvloss::Options& opt) {
+  const double c[4] = {cpu.terms.rigid0, cpu.terms.free0, cpu.terms.rigid1, cpu.terms.free1};
+  const double d[4] = {dev.terms.rigid0, dev.terms.free0, dev.terms.rigid1, dev.terms.free1};
+  for (int t = 0; t < 4; ++t) {
+    CAPTURE(t);
+    CHECK(std::isfinite(d[t]));
+    CHECK(std::abs(d[t] - c[t]) <= 1e-12 * std::abs(c[t]));
+  }
+  if (!opt.bidirectional) {
+    CHECK(d[2] == 0.0);
+    CHECK(d[3] == 0.0);
+  }
+  // loss = w_r (rigid0 + rigid1) + w_f (free0 + free1), up to the loss's rounding to float.
+  const double sum = opt.rigid_weight * (d[0] + d[2]) + opt.free_weight * (d[1] + d[3]);
+  CHECK(std::abs(double(dev.loss) - sum) <= 1e-6 * std::abs(sum));
+}
+
 /// Original index of the grid's nearest point to query row t.
 struct NearestIndex {
   rvloss::cuda::detail::GridView g;
@@ -217,6 +239,7 @@ TEST_CASE("cuda compute: equals the CPU backend on small random scenes") {
       const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
       const auto dev = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
       check_parity(cpu, dev);
+      check_terms(cpu, dev, opt);
       if (!bidi) {
         CHECK(dev.flow1.rows() == 0);
         CHECK(dev.nn.size() == 0);
@@ -259,8 +282,82 @@ TEST_CASE("cuda compute: equals the CPU backend on synthetic LiDAR scenes") {
     const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
     const auto dev = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
     check_parity(cpu, dev);
+    check_terms(cpu, dev, opt);
     MESSAGE("synthetic " << s.P0.rows() << " + " << s.P1.rows() << " points: loss cpu " << cpu.loss
                          << " cuda " << dev.loss);
+  }
+}
+
+TEST_CASE(
+    "cuda compute: the terms equal the CPU's and make up the loss (several sum blocks, both "
+    "directions and one, several weights)") {
+  const FloatScene s = lidar_scene(7000, 5);  // more rows than kSumBlock in each direction
+  REQUIRE(s.P0.rows() > 2 * static_cast<Eigen::Index>(rvloss::cuda::detail::kSumBlock));
+  REQUIRE(s.P1.rows() > 2 * static_cast<Eigen::Index>(rvloss::cuda::detail::kSumBlock));
+  const double weights[][2] = {{1.0, 1.0}, {0.3, 2.0}, {0.0, 1.0}, {1.5, 0.0}};
+  for (const bool bidi : {true, false})
+    for (const auto& w : weights) {
+      CAPTURE(bidi);
+      CAPTURE(w[0]);
+      CAPTURE(w[1]);
+      rvloss::Options opt;
+      opt.bidirectional = bidi;
+      opt.rigid_weight = w[0];
+      opt.free_weight = w[1];
+      const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
+      const auto dev = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
+      check_parity(cpu, dev);
+      check_terms(cpu, dev, opt);
+      CHECK(dev.terms.rigid0 > 0);
+      CHECK(dev.terms.free0 > 0);
+      if (bidi) {
+        CHECK(dev.terms.rigid1 > 0);
+        CHECK(dev.terms.free1 > 0);
+      }
+    }
+  // Through the device entry point: the terms output leaves the loss and the gradient as they
+  // are without it, to the bit; the backward terms are written (0) when not bidirectional.
+  namespace d = rvloss::cuda::detail;
+  const auto L0 = static_cast<std::size_t>(s.P0.rows());
+  rvloss::cuda::DeviceWorkspace ws;
+  const d::Uploaded up = d::upload_inputs(ws, s.P0, s.P1, s.F0, s.c0, s.c1);
+  for (const bool bidi : {true, false}) {
+    CAPTURE(bidi);
+    rvloss::Options opt;
+    opt.bidirectional = bidi;
+    opt.rigid_weight = 0.7;
+    opt.free_weight = 1.9;
+    d::Buffer<float> loss(ws, 1), grad(ws, 3 * L0), loss_t(ws, 1), grad_t(ws, 3 * L0);
+    d::Buffer<double> terms(ws, 4);
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    const double before[4] = {nan, nan, nan, nan};
+    d::to_device(ws, before, 4, terms.get());
+    rvloss::cuda::DeviceOutputs plain;
+    plain.loss = loss.get();
+    plain.grad = grad.get();
+    rvloss::cuda::compute(up.in, plain, opt, ws);
+    rvloss::cuda::DeviceOutputs with = plain;
+    with.loss = loss_t.get();
+    with.grad = grad_t.get();
+    with.terms = terms.get();
+    rvloss::cuda::compute(up.in, with, opt, ws);
+    CHECK(d::read(ws, loss.get()) == d::read(ws, loss_t.get()));
+    RowsF g(static_cast<Eigen::Index>(L0), 3), gt(static_cast<Eigen::Index>(L0), 3);
+    d::to_host(ws, grad.get(), 3 * L0, g.data());
+    d::to_host(ws, grad_t.get(), 3 * L0, gt.data());
+    CHECK(g == gt);
+    double t[4];
+    d::to_host(ws, terms.get(), 4, t);
+    const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
+    const double c[4] = {cpu.terms.rigid0, cpu.terms.free0, cpu.terms.rigid1, cpu.terms.free1};
+    for (int i = 0; i < 4; ++i) {
+      CAPTURE(i);
+      CHECK(std::abs(t[i] - c[i]) <= 1e-12 * std::abs(c[i]));
+    }
+    if (!bidi) {
+      CHECK(t[2] == 0.0);
+      CHECK(t[3] == 0.0);
+    }
   }
 }
 
@@ -283,6 +380,7 @@ TEST_CASE("cuda compute and refine: equal the CPU backend on av2-demo") {
   const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
   const auto dev = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
   check_parity(cpu, dev);
+  check_terms(cpu, dev, opt);
   MESSAGE("av2-demo " << s.P0.rows() << " + " << s.P1.rows() << " points: loss cpu " << cpu.loss
                       << " cuda " << dev.loss << ", rigid0 rows equal "
                       << same_rows(cpu.rigid0, dev.rigid0) << ", gradient cosine "
@@ -320,12 +418,19 @@ TEST_CASE("cuda compute: identical output on repeated runs, workspaces and threa
   const FloatScene s = lidar_scene(5000, 3);
   rvloss::Options opt;
   const auto first = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
-  check_identical(first, rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
+  const auto same = [&](const rvloss::Result<float>& r) {
+    check_identical(first, r);
+    CHECK(r.terms.rigid0 == first.terms.rigid0);
+    CHECK(r.terms.free0 == first.terms.free0);
+    CHECK(r.terms.rigid1 == first.terms.rigid1);
+    CHECK(r.terms.free1 == first.terms.free1);
+  };
+  same(rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
 #if defined(_OPENMP) && !RVLOSS_CUDA_ON_GPU
   const int saved = omp_get_max_threads();
   for (const int threads : {1, 2, 3, 8}) {
     omp_set_num_threads(threads);
-    check_identical(first, rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
+    same(rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
   }
   omp_set_num_threads(saved);
 #endif
@@ -354,6 +459,8 @@ TEST_CASE("cuda compute: device entry points with caller buffers and a kept work
   const rvloss::cuda::DeviceResult r = rvloss::cuda::compute(in, opt, ws);
   CHECK(r.loss == doctest::Approx(cpu.loss).epsilon(1e-6));
   CHECK(r.nn.size() == L1);
+  CHECK(std::abs(r.terms.rigid0 - cpu.terms.rigid0) <= 1e-12 * cpu.terms.rigid0);
+  CHECK(std::abs(r.terms.free1 - cpu.terms.free1) <= 1e-12 * cpu.terms.free1);
   const rvloss::cuda::DeviceRefineResult f = rvloss::cuda::refine(in, opt);
   const auto cf = rvloss::refine(s.P0, s.P1, s.F0, s.c0, opt);
   CHECK(d::download_rows(ws, f.rigid.data(), L0) == cf.rigid);
@@ -464,7 +571,9 @@ TEST_CASE("cuda: Selection::consistency equals the CPU backend") {
   opt.selection = rvloss::Selection::consistency;
   const FloatScene s = lidar_scene(8000, 4);
   const auto cpu = rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
-  check_parity(cpu, rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt));
+  const auto dev = rvloss::cuda::compute(s.P0, s.P1, s.F0, s.c0, s.c1, opt);
+  check_parity(cpu, dev);
+  check_terms(cpu, dev, opt);
   // The rule changes the labels of this scene, so the parity above covers it.
   CHECK_FALSE(results::same_labels(cpu, rvloss::compute(s.P0, s.P1, s.F0, s.c0, s.c1)));
   const std::string dir = av2_dir();
