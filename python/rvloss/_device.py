@@ -111,7 +111,8 @@ def _renamed(e: Exception, names) -> Exception:
 
 class _DeviceVoted:
     """One sample voted on the device: pseudo labels, loss (1,) and gradient (L0, 3) float32,
-    the unweighted terms (float64 0-dim), all on the sample's device."""
+    the unweighted terms (float64 0-dim: rigid0, free0[, rigid1, free1], the backend's), all on
+    the sample's device."""
 
     __slots__ = ("grad", "loss", "pseudo_labels", "terms", "timings")
 
@@ -121,7 +122,7 @@ class _DeviceVoted:
 
 
 def _vote(s, opts: dict) -> _DeviceVoted:
-    from .torch import PseudoLabels, _mean_norm
+    from .torch import PseudoLabels
 
     start = time.perf_counter()
     device = s.flow.device
@@ -133,13 +134,14 @@ def _vote(s, opts: dict) -> _DeviceVoted:
     bidirectional = opts["bidirectional"]
     new = lambda *shape, dtype=torch.float32: torch.empty(shape, dtype=dtype, device=device)
     loss, grad, rigid0, free0 = new(1), new(l0, 3), new(l0, 3), new(l0, 3)
+    terms = new(4, dtype=torch.float64)
     flow1 = rigid1 = free1 = nn = None
     if bidirectional:
         flow1, rigid1, free1 = new(l1, 3), new(l1, 3), new(l1, 3)
         nn = new(l1, dtype=torch.int32)
     try:
         module.compute(
-            p0, p1, f0, c0, c1, loss, grad, rigid0, free0, flow1, rigid1, free1, nn,
+            p0, p1, f0, c0, c1, loss, grad, terms, rigid0, free0, flow1, rigid1, free1, nn,
             stream=_stream_of(device),
             voting_step=opts["voting_step"],
             k=opts["k"],
@@ -153,17 +155,13 @@ def _vote(s, opts: dict) -> _DeviceVoted:
         raise _renamed(e, names) from None
     dtype = s.pc0.dtype
     cast = (lambda t: t) if dtype == torch.float32 else (lambda t: t.to(dtype))
-    f = s.flow.detach().to(dtype)
     r0, fr0 = cast(rigid0), cast(free0)
-    terms = [_mean_norm(f, r0), _mean_norm(f, fr0)]
     if bidirectional:
-        fl1, r1, fr1 = cast(flow1), cast(rigid1), cast(free1)
-        terms += [_mean_norm(fl1, r1), _mean_norm(fl1, fr1)]
-        pl = PseudoLabels(r0, fr0, r1, fr1, nn.to(torch.int64))
+        pl = PseudoLabels(r0, fr0, cast(rigid1), cast(free1), nn.to(torch.int64))
     else:
         pl = PseudoLabels(r0, fr0, None, None, None)
     timings = {"total": time.perf_counter() - start}
-    return _DeviceVoted(pl, loss, grad, terms, timings)
+    return _DeviceVoted(pl, loss, grad, list(terms.unbind())[: 4 if bidirectional else 2], timings)
 
 
 class _DeviceLoss(torch.autograd.Function):
@@ -177,7 +175,7 @@ class _DeviceLoss(torch.autograd.Function):
         ctx.voted = voted
         ctx.save_for_backward(flow)
         loss = voted.loss.reshape(()).to(dtype, copy=True)
-        return (loss, *(t.to(dtype) for t in voted.terms))
+        return (loss, *(t.to(dtype, copy=True) for t in voted.terms))
 
     @staticmethod
     @once_differentiable

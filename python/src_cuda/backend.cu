@@ -79,6 +79,7 @@ void compute(const Call& call, const rvloss::Options& opt) {
   rvloss::cuda::DeviceOutputs out;
   out.loss = call.loss;
   out.grad = call.grad;
+  out.terms = call.terms;
   out.rigid0 = call.rigid0;
   out.free0 = call.free0;
   out.flow1 = call.flow1;

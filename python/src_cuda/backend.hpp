@@ -15,8 +15,8 @@ namespace python {
 namespace device {
 
 /// Device pointers of one compute() call: row-major clouds (float32, metres) and int32 labels
-/// in; loss (1 value), grad (L0 x 3) and the pseudo labels out (the backward ones and `nn`
-/// only when opt.bidirectional).
+/// in; loss (1 value), grad (L0 x 3), the terms (4 float64 values) and the pseudo labels out
+/// (the backward ones and `nn` only when opt.bidirectional).
 struct Call {
   const float* p0 = nullptr;  ///< L0 x 3
   std::int64_t l0 = 0;
@@ -27,6 +27,7 @@ struct Call {
   const std::int32_t* c1 = nullptr;
   float* loss = nullptr;
   float* grad = nullptr;
+  double* terms = nullptr;  ///< rigid0, free0, rigid1, free1 (unweighted means, metres)
   float* rigid0 = nullptr;
   float* free0 = nullptr;
   float* flow1 = nullptr;

@@ -32,6 +32,7 @@ using Rows = nb::ndarray<const float, nb::ndim<2>, nb::c_contig, Device>;
 using Labels = nb::ndarray<const std::int32_t, nb::ndim<1>, nb::c_contig, Device>;
 using OutRows = nb::ndarray<float, nb::ndim<2>, nb::c_contig, Device>;
 using OutScalar = nb::ndarray<float, nb::ndim<1>, nb::c_contig, Device>;
+using OutTerms = nb::ndarray<double, nb::ndim<1>, nb::c_contig, Device>;
 using OutIndex = nb::ndarray<std::int32_t, nb::ndim<1>, nb::c_contig, Device>;
 
 [[noreturn]] void value_error(const std::string& name, const std::string& what) {
@@ -61,9 +62,9 @@ struct Out {
 };
 
 void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, const Labels& c1,
-             const OutScalar& loss, const OutRows& grad, const OutRows& rigid0,
-             const OutRows& free0, nb::handle flow1, nb::handle rigid1, nb::handle free1,
-             nb::handle nn, std::uintptr_t stream, double voting_step, int k,
+             const OutScalar& loss, const OutRows& grad, const OutTerms& terms,
+             const OutRows& rigid0, const OutRows& free0, nb::handle flow1, nb::handle rigid1,
+             nb::handle free1, nb::handle nn, std::uintptr_t stream, double voting_step, int k,
              const std::string& selection, const std::string& rigid_model, bool bidirectional,
              double rigid_weight, double free_weight) {
   rvloss::Options opt;
@@ -90,6 +91,7 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
   require_rows(c1, l1, 1, "c1");
   require_rows(loss, 1, 1, "loss");
   require_rows(grad, l0, 3, "grad");
+  require_rows(terms, 4, 1, "terms");
   require_rows(rigid0, l0, 3, "rigid0");
   require_rows(free0, l0, 3, "free0");
   const int device = static_cast<int>(p0.device_id());
@@ -99,6 +101,7 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
   device_of(c1, device, "c1");
   device_of(loss, device, "loss");
   device_of(grad, device, "grad");
+  device_of(terms, device, "terms");
   device_of(rigid0, device, "rigid0");
   device_of(free0, device, "free0");
 
@@ -112,6 +115,7 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
   call.c1 = c1.data();
   call.loss = loss.data();
   call.grad = grad.data();
+  call.terms = terms.data();
   call.rigid0 = rigid0.data();
   call.free0 = free0.data();
   Out backward;  // keeps the backward outputs' arrays alive through the call
@@ -157,18 +161,21 @@ NB_MODULE(RVLOSS_DEVICE_MODULE, m) {
   // an output would be written and dropped).
   m.def("compute", &compute, nb::arg("p0").noconvert(), nb::arg("p1").noconvert(),
         nb::arg("f0").noconvert(), nb::arg("c0").noconvert(), nb::arg("c1").noconvert(),
-        nb::arg("loss").noconvert(), nb::arg("grad").noconvert(), nb::arg("rigid0").noconvert(),
-        nb::arg("free0").noconvert(), nb::arg("flow1").none(), nb::arg("rigid1").none(),
-        nb::arg("free1").none(), nb::arg("nn").none(), nb::kw_only(), nb::arg("stream"),
-        nb::arg("voting_step"), nb::arg("k"), nb::arg("selection"), nb::arg("rigid_model"),
-        nb::arg("bidirectional"), nb::arg("rigid_weight"), nb::arg("free_weight"),
+        nb::arg("loss").noconvert(), nb::arg("grad").noconvert(), nb::arg("terms").noconvert(),
+        nb::arg("rigid0").noconvert(), nb::arg("free0").noconvert(), nb::arg("flow1").none(),
+        nb::arg("rigid1").none(), nb::arg("free1").none(), nb::arg("nn").none(), nb::kw_only(),
+        nb::arg("stream"), nb::arg("voting_step"), nb::arg("k"), nb::arg("selection"),
+        nb::arg("rigid_model"), nb::arg("bidirectional"), nb::arg("rigid_weight"),
+        nb::arg("free_weight"),
         "RVLoss of device clouds p0 (L0, 3), p1 (L1, 3), flow f0 (L0, 3) (C-contiguous float32)\n"
         "and int32 labels c0 (L0,), c1 (L1,), written into the caller's arrays on the same\n"
-        "device: loss (1,), grad (L0, 3), rigid0, free0 (L0, 3) and, when bidirectional,\n"
-        "flow1, rigid1, free1 (L1, 3) and nn (L1,) int32 (None otherwise). Enqueued on\n"
-        "`stream` (a cudaStream_t as an int; 0 = the legacy default stream), one kept\n"
-        "DeviceWorkspace per device and stream. Releases the GIL. ValueError names the bad\n"
-        "argument with the C++ names (P0, P1, F0, c0, c1, options).");
+        "device: loss (1,), grad (L0, 3), terms (4,) float64 (rigid0, free0, rigid1, free1:\n"
+        "the unweighted means, metres; the backward ones 0 when not bidirectional), rigid0,\n"
+        "free0 (L0, 3) and, when bidirectional, flow1, rigid1, free1 (L1, 3) and nn (L1,)\n"
+        "int32 (None otherwise). Enqueued on `stream` (a cudaStream_t as an int; 0 = the\n"
+        "legacy default stream), one kept DeviceWorkspace per device and stream. Releases the\n"
+        "GIL. ValueError names the bad argument with the C++ names (P0, P1, F0, c0, c1,\n"
+        "options).");
   m.def("workspaces", &rvloss::python::device::workspaces,
         "Number of DeviceWorkspaces kept (one per device and stream used).");
   m.def("workspace_bytes", &rvloss::python::device::workspace_bytes,

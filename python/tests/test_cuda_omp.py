@@ -50,8 +50,13 @@ def equal_outputs(host, dev, *, bidirectional=True):
     for name in ("rigid0", "free0") + (("rigid1", "free1", "nn") if bidirectional else ()):
         a, b = getattr(ph, name), getattr(pd, name)
         assert a.dtype == b.dtype and torch.equal(a, b), name
+    # The device route's terms are the backend's (summed in blocks in index order), the host
+    # path's the core's (numpy's pairwise order): equal to rounding, not to the bit.
+    assert ad.keys() == ah.keys()
     for name in ("rigid0", "free0") + (("rigid1", "free1") if bidirectional else ()):
-        assert torch.allclose(ad[name], ah[name], rtol=1e-12, atol=0), name
+        a, b = ad[name], ah[name]
+        assert a.shape == () and a.dtype == b.dtype and a.device == b.device, name
+        assert torch.allclose(a, b, rtol=1e-12, atol=0), name
 
 
 def grad_of(fn, flow):
@@ -134,6 +139,9 @@ def test_other_dtypes_are_converted(device_path, monkeypatch):
     assert loss64.dtype == torch.float64 and aux64["pseudo_labels"].rigid0.dtype == torch.float64
     assert torch.equal(aux64["pseudo_labels"].rigid0, ref_aux["pseudo_labels"].rigid0.double())
     assert float(loss64) == float(ref)
+    for name in ("rigid0", "free0", "rigid1", "free1"):  # the backend's, in the clouds' dtype
+        assert aux64[name].dtype == torch.float64 and aux64[name].shape == ()
+        assert aux64[name].float() == ref_aux[name], name
     half = f0.half()
     f = half.clone().requires_grad_(True)
     rvt.rvloss(p0, p1, f, c0, c1)[0].backward()
@@ -220,17 +228,52 @@ def test_one_workspace_per_device_and_stream(device_path):
 
 def test_the_module_checks_what_it_reads(device_path):
     p0, p1, f0, c0, c1 = torch_pair(300, 1, dtype=torch.float32)
-    out = [torch.empty(1), torch.empty(300, 3), torch.empty(300, 3), torch.empty(300, 3)]
+    terms = torch.empty(4, dtype=torch.float64)
+    out = [torch.empty(1), torch.empty(300, 3), terms, torch.empty(300, 3), torch.empty(300, 3)]
     kw = dict(stream=0, voting_step=0.01, k=10, selection="votes", rigid_model="translation",
               rigid_weight=1.0, free_weight=1.0)  # fmt: skip
     with pytest.raises(ValueError, match=r"^grad: expected shape \(300, 3\)"):
-        omp.compute(p0, p1, f0, c0, c1, out[0], out[1][:7], out[2], out[3], None, None, None,
+        omp.compute(p0, p1, f0, c0, c1, out[0], out[1][:7], *out[2:], None, None, None,
+                    None, bidirectional=False, **kw)  # fmt: skip
+    with pytest.raises(ValueError, match=r"^terms: expected shape \(4, 1\), got \(3, 1\)"):
+        omp.compute(p0, p1, f0, c0, c1, *out[:2], terms[:3], *out[3:], None, None, None,
+                    None, bidirectional=False, **kw)  # fmt: skip
+    with pytest.raises(TypeError):  # float32 terms where float64 is written
+        omp.compute(p0, p1, f0, c0, c1, *out[:2], terms.float(), *out[3:], None, None, None,
                     None, bidirectional=False, **kw)  # fmt: skip
     with pytest.raises(TypeError, match=r"^flow1: expected"):
         omp.compute(p0, p1, f0, c0, c1, *out, None, None, None, None, bidirectional=True, **kw)
     with pytest.raises(TypeError):  # float64 where float32 is read
         omp.compute(p0.double(), p1, f0, c0, c1, *out, None, None, None, None,
                     bidirectional=False, **kw)  # fmt: skip
+
+
+@pytest.mark.parametrize("bidirectional", [True, False])
+@pytest.mark.parametrize("weights", [(1.0, 1.0), (0.4, 2.5), (0.0, 1.0)])
+def test_the_module_writes_the_terms_of_its_loss(device_path, bidirectional, weights):
+    p0, p1, f0, c0, c1 = torch_pair(5000, 6, dtype=torch.float32)
+    w_r, w_f = weights
+    l0, l1 = p0.shape[0], p1.shape[0]
+    loss, grad = torch.empty(1), torch.empty(l0, 3)
+    rigid0, free0 = torch.empty(l0, 3), torch.empty(l0, 3)
+    terms = torch.full((4,), float("nan"), dtype=torch.float64)
+    back = [torch.empty(l1, 3) for _ in range(3)] + [torch.empty(l1, dtype=torch.int32)]
+    omp.compute(p0, p1, f0, c0, c1, loss, grad, terms, rigid0, free0,
+                *(back if bidirectional else [None] * 4), stream=0, voting_step=0.01, k=10,
+                selection="votes", rigid_model="translation", bidirectional=bidirectional,
+                rigid_weight=w_r, free_weight=w_f)  # fmt: skip
+    r = rvloss.compute(p0.numpy(), p1.numpy(), f0.numpy(), c0.numpy(), c1.numpy(),
+                       bidirectional=bidirectional, rigid_weight=w_r, free_weight=w_f)  # fmt: skip
+    assert float(loss) == float(r.loss)
+    assert torch.equal(grad, torch.from_numpy(np.ascontiguousarray(r.grad)))
+    t = terms.tolist()
+    if not bidirectional:
+        assert t[2:] == [0.0, 0.0]
+    expected = [r.terms.get(n, 0.0) for n in ("rigid0", "free0", "rigid1", "free1")]
+    assert np.allclose(t, expected, rtol=1e-12, atol=0), (t, expected)
+    assert min(t[:2]) > 0 and (not bidirectional or min(t[2:]) > 0)
+    # The loss is w_r (rigid0 + rigid1) + w_f (free0 + free1) up to its rounding to float32.
+    assert float(loss) == pytest.approx(w_r * (t[0] + t[2]) + w_f * (t[1] + t[3]), rel=1e-6)
 
 
 def test_cuda_tensors_without_the_cuda_module_warn_once(monkeypatch):
