@@ -21,7 +21,6 @@ it is exercised without a GPU.
 from __future__ import annotations
 
 import importlib
-import re
 import time
 import warnings
 
@@ -37,8 +36,6 @@ _cuda = None
 _cuda_error: str | None = None
 _warned = False
 _INT32 = (-(2**31), 2**31 - 1)
-_NAME_RE = re.compile(r"\b(P0|P1|F0|c0|c1|p0|p1|f0)\b")
-_NAME_INDEX = {"P0": 0, "p0": 0, "P1": 1, "p1": 1, "F0": 2, "f0": 2, "c0": 3, "c1": 4}
 _TERMS = ("rigid0", "free0", "rigid1", "free1")
 
 
@@ -104,11 +101,6 @@ def _i32(t: Tensor, name: str) -> Tensor:
     return t.to(torch.int32).contiguous()
 
 
-def _renamed(e: Exception, names) -> Exception:
-    text = _NAME_RE.sub(lambda m: names[_NAME_INDEX[m.group(1)]], str(e))
-    return type(e)(text)
-
-
 class _DeviceVoted:
     """One sample voted on the device: pseudo labels, loss (1,) and gradient (L0, 3) float32,
     the unweighted terms (float64 0-dim: rigid0, free0[, rigid1, free1], the backend's), all on
@@ -142,17 +134,10 @@ def _vote(s, opts: dict) -> _DeviceVoted:
     try:
         module.compute(
             p0, p1, f0, c0, c1, loss, grad, terms, rigid0, free0, flow1, rigid1, free1, nn,
-            stream=_stream_of(device),
-            voting_step=opts["voting_step"],
-            k=opts["k"],
-            selection=opts["selection"],
-            rigid_model=opts["rigid_model"],
-            bidirectional=bidirectional,
-            rigid_weight=opts["rigid_weight"],
-            free_weight=opts["free_weight"],
+            stream=_stream_of(device), **opts
         )  # fmt: skip
     except (ValueError, TypeError) as e:
-        raise _renamed(e, names) from None
+        raise s._named(e) from None
     dtype = s.pc0.dtype
     cast = (lambda t: t) if dtype == torch.float32 else (lambda t: t.to(dtype))
     r0, fr0 = cast(rigid0), cast(free0)

@@ -2,6 +2,8 @@
 // CPU tensors, Thrust's OMP system): compute() of the CUDA backend into tensors the caller
 // allocated on the device, ordered on the caller's stream. Called by rvloss/_device.py, which
 // converts dtypes, allocates the outputs and checks shapes; this module checks what it reads.
+// Arguments have the core's names (P0, P1, F0, c0, c1) and the options are read through the
+// core's schema (the table of rvloss._core), so its errors are the host path's.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
@@ -9,9 +11,9 @@
 #include <cstdint>
 #include <rvloss/errors.hpp>
 #include <rvloss/options.hpp>
-#include <stdexcept>
 #include <string>
 
+#include "../src/common.hpp"
 #include "backend.hpp"
 
 #ifndef RVLOSS_DEVICE_MODULE
@@ -35,8 +37,13 @@ using OutScalar = nb::ndarray<float, nb::ndim<1>, nb::c_contig, Device>;
 using OutTerms = nb::ndarray<double, nb::ndim<1>, nb::c_contig, Device>;
 using OutIndex = nb::ndarray<std::int32_t, nb::ndim<1>, nb::c_contig, Device>;
 
-[[noreturn]] void value_error(const std::string& name, const std::string& what) {
-  throw nb::value_error((name + ": " + what).c_str());
+using rvloss::python::type_error;
+using rvloss::python::value_error;
+
+/// The options of compute(), read from keywords as rvloss._core reads them.
+const rvloss::python::ParamTable<rvloss::Options>& options_table() {
+  static const rvloss::python::ParamTable<rvloss::Options> table;
+  return table;
 }
 
 template <class A>
@@ -51,7 +58,7 @@ void require_rows(const A& a, std::int64_t rows, std::int64_t cols, const char* 
 template <class A>
 int device_of(const A& a, int device, const char* name) {
   if (static_cast<int>(a.device_id()) != device)
-    value_error(name, "is on device " + std::to_string(a.device_id()) + ", p0 on device " +
+    value_error(name, "is on device " + std::to_string(a.device_id()) + ", P0 on device " +
                           std::to_string(device));
   return device;
 }
@@ -64,29 +71,15 @@ struct Out {
 void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, const Labels& c1,
              const OutScalar& loss, const OutRows& grad, const OutTerms& terms,
              const OutRows& rigid0, const OutRows& free0, nb::handle flow1, nb::handle rigid1,
-             nb::handle free1, nb::handle nn, std::uintptr_t stream, double voting_step, int k,
-             const std::string& selection, const std::string& rigid_model, bool bidirectional,
-             double rigid_weight, double free_weight) {
-  rvloss::Options opt;
-  opt.voting_step = voting_step;
-  opt.k = k;
-  if (selection != "votes" && selection != "consistency")
-    value_error("selection", "expected votes or consistency, got '" + selection + "'");
-  opt.selection =
-      selection == "consistency" ? rvloss::Selection::consistency : rvloss::Selection::votes;
-  if (rigid_model != "translation" && rigid_model != "se2")
-    value_error("rigid_model", "expected translation or se2, got '" + rigid_model + "'");
-  opt.rigid_model =
-      rigid_model == "se2" ? rvloss::RigidModel::se2 : rvloss::RigidModel::translation;
-  opt.bidirectional = bidirectional;
-  opt.rigid_weight = rigid_weight;
-  opt.free_weight = free_weight;
+             nb::handle free1, nb::handle nn, std::uintptr_t stream, const nb::kwargs& options) {
+  const rvloss::Options opt = options_table().read(options, "compute");
+  const bool bidirectional = opt.bidirectional;
 
   const auto l0 = static_cast<std::int64_t>(p0.shape(0));
   const auto l1 = static_cast<std::int64_t>(p1.shape(0));
-  require_rows(p0, l0, 3, "p0");
-  require_rows(p1, l1, 3, "p1");
-  require_rows(f0, l0, 3, "f0");
+  require_rows(p0, l0, 3, "P0");
+  require_rows(p1, l1, 3, "P1");
+  require_rows(f0, l0, 3, "F0");
   require_rows(c0, l0, 1, "c0");
   require_rows(c1, l1, 1, "c1");
   require_rows(loss, 1, 1, "loss");
@@ -95,8 +88,8 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
   require_rows(rigid0, l0, 3, "rigid0");
   require_rows(free0, l0, 3, "free0");
   const int device = static_cast<int>(p0.device_id());
-  device_of(p1, device, "p1");
-  device_of(f0, device, "f0");
+  device_of(p1, device, "P1");
+  device_of(f0, device, "F0");
   device_of(c0, device, "c0");
   device_of(c1, device, "c1");
   device_of(loss, device, "loss");
@@ -125,14 +118,12 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
     const nb::handle given[] = {flow1, rigid1, free1};
     for (int i = 0; i < 3; ++i) {
       if (!nb::try_cast(given[i], *rows[i], false))
-        throw nb::type_error((std::string(names[i]) +
-                              ": expected a C-contiguous (L1, 3) float32 array on p0's device")
-                                 .c_str());
+        type_error(names[i], "expected a C-contiguous (L1, 3) float32 array on P0's device");
       require_rows(*rows[i], l1, 3, names[i]);
       device_of(*rows[i], device, names[i]);
     }
     if (!nb::try_cast(nn, backward.nn, false))
-      throw nb::type_error("nn: expected a C-contiguous (L1,) int32 array on p0's device");
+      type_error("nn", "expected a C-contiguous (L1,) int32 array on P0's device");
     require_rows(backward.nn, l1, 1, "nn");
     device_of(backward.nn, device, "nn");
     call.flow1 = backward.flow1.data();
@@ -142,12 +133,10 @@ void compute(const Rows& p0, const Rows& p1, const Rows& f0, const Labels& c0, c
   }
   call.device = device;
   call.stream = stream;
-  try {
+  rvloss::python::translate([&] {
     nb::gil_scoped_release nogil;
     rvloss::python::device::compute(call, opt);
-  } catch (const rvloss::invalid_argument& e) {
-    throw nb::value_error(e.what());
-  }
+  });
 }
 
 }  // namespace
@@ -159,23 +148,22 @@ NB_MODULE(RVLOSS_DEVICE_MODULE, m) {
   m.attr("on_gpu") = rvloss::python::device::on_gpu();
   // noconvert: an array of another dtype, layout or device is refused, never copied (a copy of
   // an output would be written and dropped).
-  m.def("compute", &compute, nb::arg("p0").noconvert(), nb::arg("p1").noconvert(),
-        nb::arg("f0").noconvert(), nb::arg("c0").noconvert(), nb::arg("c1").noconvert(),
+  m.def("compute", &compute, nb::arg("P0").noconvert(), nb::arg("P1").noconvert(),
+        nb::arg("F0").noconvert(), nb::arg("c0").noconvert(), nb::arg("c1").noconvert(),
         nb::arg("loss").noconvert(), nb::arg("grad").noconvert(), nb::arg("terms").noconvert(),
         nb::arg("rigid0").noconvert(), nb::arg("free0").noconvert(), nb::arg("flow1").none(),
         nb::arg("rigid1").none(), nb::arg("free1").none(), nb::arg("nn").none(), nb::kw_only(),
-        nb::arg("stream"), nb::arg("voting_step"), nb::arg("k"), nb::arg("selection"),
-        nb::arg("rigid_model"), nb::arg("bidirectional"), nb::arg("rigid_weight"),
-        nb::arg("free_weight"),
-        "RVLoss of device clouds p0 (L0, 3), p1 (L1, 3), flow f0 (L0, 3) (C-contiguous float32)\n"
+        nb::arg("stream"), nb::arg("options"),
+        "RVLoss of device clouds P0 (L0, 3), P1 (L1, 3), flow F0 (L0, 3) (C-contiguous float32)\n"
         "and int32 labels c0 (L0,), c1 (L1,), written into the caller's arrays on the same\n"
         "device: loss (1,), grad (L0, 3), terms (4,) float64 (rigid0, free0, rigid1, free1:\n"
         "the unweighted means, metres; the backward ones 0 when not bidirectional), rigid0,\n"
         "free0 (L0, 3) and, when bidirectional, flow1, rigid1, free1 (L1, 3) and nn (L1,)\n"
         "int32 (None otherwise). Enqueued on `stream` (a cudaStream_t as an int; 0 = the\n"
         "legacy default stream), one kept DeviceWorkspace per device and stream. Releases the\n"
-        "GIL. ValueError names the bad argument with the C++ names (P0, P1, F0, c0, c1,\n"
-        "options).");
+        "GIL. `options`: those of rvloss.options_schema(), read and checked as rvloss.compute\n"
+        "reads them. TypeError and ValueError name the bad argument with the core's names (P0,\n"
+        "P1, F0, c0, c1, the options) in the message and the `argument` attribute.");
   m.def("workspaces", &rvloss::python::device::workspaces,
         "Number of DeviceWorkspaces kept (one per device and stream used).");
   m.def("workspace_bytes", &rvloss::python::device::workspace_bytes,

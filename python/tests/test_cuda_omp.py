@@ -246,6 +246,17 @@ def test_the_module_checks_what_it_reads(device_path):
     with pytest.raises(TypeError):  # float64 where float32 is read
         omp.compute(p0.double(), p1, f0, c0, c1, *out, None, None, None, None,
                     bidirectional=False, **kw)  # fmt: skip
+    # The core's names and the core's option checks, with the `argument` attribute.
+    with pytest.raises(ValueError, match=r"^P0: expected shape \(300, 3\)") as e:
+        omp.compute(p0[:, :2].contiguous(), p1, f0, c0, c1, *out, None, None, None, None,
+                    bidirectional=False, **kw)  # fmt: skip
+    assert e.value.argument == "P0"
+    with pytest.raises(ValueError, match=r"^voting_step: must be finite and > 0") as e:
+        omp.compute(p0, p1, f0, c0, c1, *out, None, None, None, None,
+                    bidirectional=False, **{**kw, "voting_step": 0.0})  # fmt: skip
+    assert e.value.argument == "voting_step"
+    with pytest.raises(TypeError, match="unexpected keyword argument 'step'"):
+        omp.compute(p0, p1, f0, c0, c1, *out, None, None, None, None, step=0.1, **kw)
 
 
 @pytest.mark.parametrize("bidirectional", [True, False])
