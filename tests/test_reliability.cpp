@@ -77,7 +77,7 @@ TEST_CASE("reliability: finding 1: hdbscan refuses clouds whose squared distance
   // (once a float-cast-overflow) simply reaches every point.
   Cloudf F = Cloudf::Zero(3, 3);
   F(1, 0) = 1e30f;
-  CHECK(refused_argument([&] { rvloss::dbscan(F, 1.0, 1); }) == "P");
+  CHECK(refused_argument([&] { rvloss::dbscan(F, 1.0, 1); }) == "points");
   F(1, 0) = 1e17f;
   F(2, 1) = -1e17f;
   CHECK(rvloss::dbscan(F, 1e30, 3) == Eigen::VectorXi::Zero(3));

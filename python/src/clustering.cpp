@@ -17,7 +17,7 @@ rvloss::HdbscanOptions hdbscan_params(const nb::kwargs& kwargs) {
 template <class S>
 rvloss::HdbscanResult hdbscan_as(const Array& a, const rvloss::HdbscanOptions& p) {
   const Cloud<S> points(a);
-  return translate({}, [&] {
+  return translate([&] {
     nb::gil_scoped_release nogil;
     return rvloss::hdbscan_full(points.map(), p);
   });
@@ -33,7 +33,7 @@ rvloss::HdbscanResult hdbscan_full(nb::handle points, const nb::kwargs& kwargs) 
 template <class S>
 Eigen::VectorXi dbscan_as(const Array& a, double eps, int min_points, int threads) {
   const Cloud<S> points(a);
-  return translate({{"P", "points"}}, [&] {
+  return translate([&] {
     nb::gil_scoped_release nogil;
     return rvloss::dbscan(points.map(), eps, min_points, threads);
   });

@@ -1,6 +1,5 @@
 #include "common.hpp"
 
-#include <cctype>
 #include <deque>
 
 namespace rvloss::python {
@@ -8,10 +7,6 @@ namespace rvloss::python {
 std::atomic<std::int64_t> input_copies{0};
 
 namespace {
-
-bool word_char(char c) {
-  return std::isalnum(static_cast<unsigned char>(c)) || c == '_';
-}
 
 std::string shape_of(const Array& a) {
   std::string s = "(";
@@ -26,19 +21,6 @@ void check_cpu(const Array& a, const char* name) {
 }
 
 }  // namespace
-
-std::string rename(std::string text, Names names) {
-  for (const auto& [from, to] : names) {
-    const std::size_t n = std::strlen(from);
-    for (std::size_t pos = text.find(from); pos != std::string::npos;
-         pos = text.find(from, pos + 1)) {
-      const bool starts = pos == 0 || !word_char(text[pos - 1]);
-      const bool ends = pos + n == text.size() || !word_char(text[pos + n]);
-      if (starts && ends) text.replace(pos, n, to);
-    }
-  }
-  return text;
-}
 
 Array import_array(nb::handle obj, const char* name) {
   Array a;

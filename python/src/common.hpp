@@ -76,24 +76,6 @@ inline void check_finite_loss(double loss) {
         "must not be written to until it returns)");
 }
 
-/// C++ argument name -> Python argument name (the clustering and metrics bindings).
-using Names = std::initializer_list<std::pair<const char*, const char*>>;
-
-/// `text` with every whole-word occurrence of a C++ name replaced by its Python name.
-std::string rename(std::string text, Names names);
-
-/// translate() for bindings whose Python names differ from the C++ ones (clustering, metrics):
-/// the message's names are replaced by the Python ones.
-template <class F>
-auto translate(Names names, F&& f) -> decltype(f()) {
-  try {
-    return f();
-  } catch (const rvloss::invalid_argument& e) {
-    const std::string what = rename(e.what(), names), arg = rename(e.argument(), names);
-    raise_named(PyExc_ValueError, arg, what.substr(std::min(what.size(), arg.size() + 2)));
-  }
-}
-
 // ---------------------------------------------------------------------------------- arrays in
 
 /// Any array the caller passed (numpy, torch CPU tensor, anything with DLPack or the buffer

@@ -5,7 +5,7 @@
 namespace rvloss::python {
 
 void bind_errors(nb::module_& m) {
-  // Bindings rename the argument in the message (translate()); this catches any other.
+  // translate() raises ValueError with the `argument` attribute; this catches any other.
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
     try {
       std::rethrow_exception(p);

@@ -11,8 +11,6 @@ namespace {
 
 namespace m = rvloss::metrics;
 
-constexpr Names kMetricsNames = {{"P", "points"}, {"pred", "flow"}};
-
 m::Options convention_options(nb::handle convention) {
   if (!nb::isinstance<nb::str>(convention))
     type_error("convention",
@@ -82,7 +80,7 @@ class PyAccumulator {
               const std::optional<Labels>& v) {
     const Cloud<SP> P(p);
     const Cloud<SF> F(f), G(g);
-    translate(kMetricsNames, [&] {
+    translate([&] {
       nb::gil_scoped_release nogil;
       const std::lock_guard<std::mutex> lock(mutex_);
       if (v)

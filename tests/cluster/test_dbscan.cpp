@@ -74,6 +74,6 @@ TEST_CASE("dbscan: edge cases and errors") {
                        rvloss::invalid_argument);
   Eigen::MatrixX3d bad = same;
   bad(4, 2) = std::numeric_limits<double>::quiet_NaN();
-  CHECK_THROWS_WITH_AS(rvloss::dbscan(bad, 1.0, 3), doctest::Contains("P"),
+  CHECK_THROWS_WITH_AS(rvloss::dbscan(bad, 1.0, 3), doctest::Contains("points"),
                        rvloss::invalid_argument);
 }

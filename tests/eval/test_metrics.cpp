@@ -230,7 +230,7 @@ TEST_CASE("metrics: non-finite values are rejected or skipped") {
     a.add(f.P, f.pred, f.gt, f.classes);
     FAIL("no exception");
   } catch (const rvloss::invalid_argument& e) {
-    CHECK(e.argument() == "pred");
+    CHECK(e.argument() == "flow");
   }
   CHECK(a.frames() == 0);
   CHECK(a.cell(m::Bucket::car, 0).count == 0);
@@ -245,7 +245,7 @@ TEST_CASE("metrics: non-finite values are rejected or skipped") {
                        rvloss::invalid_argument);
   f = example();
   f.P(3, 1) = std::numeric_limits<double>::quiet_NaN();
-  CHECK_THROWS_WITH_AS(m::evaluate(f.P, f.pred, f.gt, f.classes), doctest::Contains("P"),
+  CHECK_THROWS_WITH_AS(m::evaluate(f.P, f.pred, f.gt, f.classes), doctest::Contains("points"),
                        rvloss::invalid_argument);
 }
 
@@ -262,7 +262,7 @@ TEST_CASE("metrics: bad arguments name themselves") {
   const Cloud short_gt = f.gt.topRows(3);
   CHECK(arg([&] { m::evaluate(f.P, f.pred, short_gt, f.classes); }) == "gt");
   const Cloud short_pred = f.pred.topRows(3);
-  CHECK(arg([&] { m::evaluate(f.P, short_pred, f.gt, f.classes); }) == "pred");
+  CHECK(arg([&] { m::evaluate(f.P, short_pred, f.gt, f.classes); }) == "flow");
   const Eigen::VectorXi c = f.classes.head(2);
   CHECK(arg([&] { m::evaluate(f.P, f.pred, f.gt, c); }) == "classes");
   Eigen::VectorXi bad = f.classes;

@@ -17,26 +17,26 @@
 
 namespace rvloss {
 
-/// DBSCAN of `P` (#P by 3): a point is a core point when at least `min_points` points
+/// DBSCAN of `points` (#points by 3): a point is a core point when at least `min_points` points
 /// (itself included) lie within distance `eps` (metres). Clusters are the connected core
 /// points plus the border points they reach; noise is -1. Points are visited in index order:
 /// clusters are numbered 0, 1, ... by their smallest core point, and a border point reached by
 /// several clusters joins the one numbered first. Output does not depend on `num_threads`.
-/// Distances are compared squared, in the cloud's scalar type: |P_i - P_j|^2 <= eps^2.
+/// Distances are compared squared, in the cloud's scalar type: |p_i - p_j|^2 <= eps^2.
 /// Throws rvloss::invalid_argument for eps not finite or <= 0, min_points < 1, num_threads < 0,
 /// non-finite coordinates or coordinates beyond 2^60 (float) / 2^508 (double).
 template <class Cloud>
-Eigen::VectorXi dbscan(const Cloud& P, double eps, int min_points, int num_threads = 0) {
+Eigen::VectorXi dbscan(const Cloud& points, double eps, int min_points, int num_threads = 0) {
   using Scalar = traits::scalar_t<Cloud>;
   detail::require(std::isfinite(eps) && eps > 0, "eps", "must be finite and > 0, got ", eps);
   detail::require(min_points >= 1, "min_points", "must be >= 1, got ", min_points);
   detail::require(num_threads >= 0, "num_threads", "must be >= 0, got ", num_threads);
-  detail::check_magnitude<Scalar>(detail::check_cloud(P, "P"), "P");
-  const Eigen::Index n = traits::size(P);
+  detail::check_magnitude<Scalar>(detail::check_cloud(points, "points"), "points");
+  const Eigen::Index n = traits::size(points);
   Eigen::VectorXi labels = Eigen::VectorXi::Constant(n, -1);
   if (n == 0) return labels;
 
-  const KdTree<Scalar> tree(P);
+  const KdTree<Scalar> tree(points);
   // eps^2 in Scalar; beyond its range every (finite) squared distance is within.
   const double e2 = eps * eps;
   const Scalar r2 = e2 < static_cast<double>(std::numeric_limits<Scalar>::max())

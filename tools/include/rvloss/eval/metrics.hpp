@@ -248,34 +248,36 @@ class Accumulator {
   /// Lower edges of the speed buckets (#num_buckets + 1 values, the last is infinity).
   const std::vector<double>& edges() const { return edges_; }
 
-  /// Adds one frame: points `P` (#P by 3, m), predicted flow `pred` and ground truth `gt`
-  /// (#P by 3, m per frame), AV2 category index per point `classes` (#P, -1 = background).
-  /// Throws rvloss::invalid_argument naming the argument on mismatched rows, a category outside
+  /// Adds one frame: `points` (#points by 3, m), predicted flow `flow` and ground truth `gt`
+  /// (#points by 3, m per frame), AV2 category index per point `classes` (#points, -1 =
+  /// background). Throws rvloss::invalid_argument naming the argument on mismatched rows, a
+  /// category outside
   /// [-1, 29], or (NonFinite::reject) a non-finite value; nothing is added then.
   template <class CloudP, class CloudF, class CloudG>
-  void add(const CloudP& P, const CloudF& pred, const CloudG& gt,
+  void add(const CloudP& points, const CloudF& flow, const CloudG& gt,
            const Eigen::Ref<const Eigen::VectorXi>& classes) {
-    add(P, pred, gt, classes, Eigen::VectorXi());
+    add(points, flow, gt, classes, Eigen::VectorXi());
   }
 
-  /// As add() above, counting only points with `valid[i] != 0` (#P; empty = all points).
+  /// As add() above, counting only points with `valid[i] != 0` (#points; empty = all points).
   template <class CloudP, class CloudF, class CloudG>
-  void add(const CloudP& P, const CloudF& pred, const CloudG& gt,
+  void add(const CloudP& points, const CloudF& flow, const CloudG& gt,
            const Eigen::Ref<const Eigen::VectorXi>& classes,
            const Eigen::Ref<const Eigen::VectorXi>& valid) {
     using rvloss::detail::require;
     using S = traits::scalar_t<CloudF>;
     static_assert(std::is_same<S, traits::scalar_t<CloudG>>::value,
-                  "rvloss::metrics: pred and gt must have the same scalar type");
-    const Eigen::Index n = traits::size(P);
-    require(traits::dims(P) == 3, "P", "expected 3 columns, got ", traits::dims(P));
-    require(traits::dims(pred) == 3, "pred", "expected 3 columns, got ", traits::dims(pred));
+                  "rvloss::metrics: flow and gt must have the same scalar type");
+    const Eigen::Index n = traits::size(points);
+    require(traits::dims(points) == 3, "points", "expected 3 columns, got ", traits::dims(points));
+    require(traits::dims(flow) == 3, "flow", "expected 3 columns, got ", traits::dims(flow));
     require(traits::dims(gt) == 3, "gt", "expected 3 columns, got ", traits::dims(gt));
-    require(traits::size(pred) == n, "pred", "has ", traits::size(pred), " rows but P has ", n);
-    require(traits::size(gt) == n, "gt", "has ", traits::size(gt), " rows but P has ", n);
-    require(classes.size() == n, "classes", "has ", classes.size(), " entries but P has ", n);
+    require(traits::size(flow) == n, "flow", "has ", traits::size(flow), " rows but points has ",
+            n);
+    require(traits::size(gt) == n, "gt", "has ", traits::size(gt), " rows but points has ", n);
+    require(classes.size() == n, "classes", "has ", classes.size(), " entries but points has ", n);
     require(valid.size() == 0 || valid.size() == n, "valid", "has ", valid.size(),
-            " entries but P has ", n);
+            " entries but points has ", n);
     for (Eigen::Index i = 0; i < n; ++i) bucket_of(classes[i]);
 
     struct Point {
@@ -287,14 +289,14 @@ class Accumulator {
     pts.reserve(static_cast<std::size_t>(n));
     for (Eigen::Index i = 0; i < n; ++i) {
       if (valid.size() != 0 && valid[i] == 0) continue;
-      const auto p = traits::point(P, i);
-      const Eigen::Matrix<S, 3, 1> f = traits::point(pred, i);
+      const auto p = traits::point(points, i);
+      const Eigen::Matrix<S, 3, 1> f = traits::point(flow, i);
       const Eigen::Matrix<S, 3, 1> g = traits::point(gt, i);
       const bool finite = p.allFinite() && f.allFinite() && g.allFinite();
       if (!finite) {
         if (opt_.non_finite == NonFinite::skip) continue;
-        require(p.allFinite(), "P", "non-finite value in row ", i);
-        require(f.allFinite(), "pred", "non-finite value in row ", i);
+        require(p.allFinite(), "points", "non-finite value in row ", i);
+        require(f.allFinite(), "flow", "non-finite value in row ", i);
         require(g.allFinite(), "gt", "non-finite value in row ", i);
       }
       const Eigen::Matrix<S, 3, 1> d = g - f;
@@ -450,10 +452,10 @@ class Accumulator {
 
 /// The metrics of one frame (see Accumulator::add for the arguments).
 template <class CloudP, class CloudF, class CloudG>
-Report evaluate(const CloudP& P, const CloudF& pred, const CloudG& gt,
+Report evaluate(const CloudP& points, const CloudF& flow, const CloudG& gt,
                 const Eigen::Ref<const Eigen::VectorXi>& classes, const Options& opt = {}) {
   Accumulator acc(opt);
-  acc.add(P, pred, gt, classes);
+  acc.add(points, flow, gt, classes);
   return acc.report();
 }
 
