@@ -45,7 +45,8 @@ nb::dict report_dict(const m::Report& r) {
 /// turns.
 class PyAccumulator {
  public:
-  explicit PyAccumulator(nb::handle convention) : acc_(convention_options(convention)) {}
+  explicit PyAccumulator(nb::handle convention)
+      : acc_(convention_options(convention)), convention_(nb::cast<std::string>(convention)) {}
 
   void add(nb::handle points, nb::handle flow, nb::handle gt, nb::handle classes,
            nb::handle valid) {
@@ -74,6 +75,20 @@ class PyAccumulator {
     return acc_.frames();
   }
 
+  void merge(PyAccumulator& other) {
+    if (other.convention_ != convention_)
+      value_error("other",
+                  "has convention '" + other.convention_ + "', this one '" + convention_ + "'");
+    if (&other == this) {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      const m::Accumulator copy = acc_;
+      acc_.merge(copy);
+      return;
+    }
+    const std::scoped_lock lock(mutex_, other.mutex_);
+    translate([&] { acc_.merge(other.acc_); });
+  }
+
  private:
   template <class SP, class SF>
   void add_as(const Array& p, const Array& f, const Array& g, const Labels& c,
@@ -92,6 +107,7 @@ class PyAccumulator {
 
   std::mutex mutex_;
   m::Accumulator acc_;
+  std::string convention_;
 };
 
 constexpr const char* kAddArgs =
@@ -174,6 +190,11 @@ void bind_metrics(nb::module_& mod) {
            keep(std::string("The metrics of all frames added so far (all NaN before the first "
                             "point).\n\nReturns\n-------\n") +
                 kReport))
+      .def("merge", &PyAccumulator::merge, nb::arg("other"),
+           "Adds the sums of `other` (an Accumulator of the same convention; ValueError\n"
+           "naming 'other' otherwise), as if its frames had been added here. Merging\n"
+           "accumulators in a fixed order gives the same result whatever order their own\n"
+           "frames were pooled in (a dataset evaluated by several workers).")
       .def_prop_ro("frames", &PyAccumulator::frames, "Number of frames added.");
 }
 

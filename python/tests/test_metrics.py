@@ -114,3 +114,47 @@ def test_empty_accumulator_reports_nan():
     report = rvloss.metrics.Accumulator().report()
     assert math.isnan(report["three_way"]["mean"])
     assert math.isnan(report["bucketed"]["CAR"]["dynamic"])
+
+
+@pytest.mark.parametrize("convention", ["official", "opensceneflow"])
+def test_merged_accumulators_pool_as_one(convention):
+    rng = np.random.default_rng(4)
+    frames = [random_frame(rng, n) for n in (2000, 700, 3000, 1500)]
+    one = rvloss.metrics.Accumulator(convention)
+    for f in frames:
+        one.add(*f)
+    parts = [rvloss.metrics.Accumulator(convention) for _ in range(2)]
+    for i, f in enumerate(frames):
+        parts[i // 2].add(*f)
+
+    def merged(order):
+        total = rvloss.metrics.Accumulator(convention)
+        for i in order:
+            total.merge(parts[i])
+        return total
+
+    a, b = merged([0, 1]), merged([0, 1])
+    assert a.frames == one.frames == 4
+    assert json.dumps(a.report()) == json.dumps(b.report())  # a fixed order: identical
+    got, want = a.report(), one.report()
+    for key, value in want["three_way"].items():
+        assert got["three_way"][key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+    for cls in CLASSES:
+        for key in ("static", "dynamic"):
+            w = want["bucketed"][cls][key]
+            assert got["bucketed"][cls][key] == pytest.approx(w, rel=1e-12, nan_ok=True)
+    double = merged([0])
+    double.merge(double)  # itself: every frame twice
+    assert double.frames == 4
+    assert double.report()["three_way"]["mean"] == pytest.approx(
+        parts[0].report()["three_way"]["mean"], rel=1e-12
+    )
+
+
+def test_merge_refuses_another_convention():
+    a, b = rvloss.metrics.Accumulator("official"), rvloss.metrics.Accumulator("opensceneflow")
+    with pytest.raises(ValueError, match="^other: has convention 'opensceneflow'") as e:
+        a.merge(b)
+    assert e.value.argument == "other"
+    with pytest.raises(TypeError):
+        a.merge(None)

@@ -273,17 +273,36 @@ class _Run:
         self.finished: set[str] = set()  # scenes whose outcome was success
         self.failed: list[tuple[str, str | None, str]] = []  # file, frame, message
         self.seen: dict[str, set] = {}
-        self.accumulators = None
+        #: eval: one Accumulator per scene file and flow key, filled in the scene's frame order
+        #: and merged in file order (pooled()), so that the sums do not depend on the order in
+        #: which workers finish their scenes.
+        self.accumulators: dict[str, dict] | None = None
         self.frames_with: dict[str, int] = {}
         if command == "eval":
-            import rvloss.metrics
-
             k = options["flow_key"]
             self.keys = [k, f"{k}_rvloss_rigid", f"{k}_rvloss_free"]
-            self.accumulators = {
-                key: rvloss.metrics.Accumulator(options["convention"]) for key in self.keys
-            }
+            self.accumulators = {}
             self.frames_with = {key: 0 for key in self.keys}
+
+    def _scene_accumulators(self, path: str) -> dict:
+        import rvloss.metrics
+
+        accs = self.accumulators.get(path)
+        if accs is None:
+            conv = self.options["convention"]
+            accs = self.accumulators[path] = {
+                k: rvloss.metrics.Accumulator(conv) for k in self.keys
+            }
+        return accs
+
+    def pooled(self, key: str):
+        """The metrics Accumulator of flow `key` over every scene, merged in file order."""
+        import rvloss.metrics
+
+        total = rvloss.metrics.Accumulator(self.options["convention"])
+        for path in sorted(self.accumulators):
+            total.merge(self.accumulators[path][key])
+        return total
 
     def fail(self, path: str, frame: str | None, message: str) -> None:
         self.failed.append((path, frame, message))
@@ -301,7 +320,8 @@ class _Run:
             return
         if payload is not None and self.accumulators is not None:
             try:  # inputs are checked in the worker; whatever add() still rejects fails the frame
-                added = {k: self.accumulators[k] for k in payload.preds}
+                scene = self._scene_accumulators(path)
+                added = {k: scene[k] for k in payload.preds}
                 for k, acc in added.items():
                     acc.add(payload.points, payload.preds[k], payload.gt, payload.classes)
             except (ValueError, TypeError) as e:
@@ -349,7 +369,7 @@ def eval_report(run: _Run, data_dir: str, convention: str, index: dict | None = 
     for k in run.keys:
         if run.frames_with[k] == 0:
             continue
-        results[k] = {"frames": run.frames_with[k], **run.accumulators[k].report()}
+        results[k] = {"frames": run.frames_with[k], **run.pooled(k).report()}
     rep = {
         "data_dir": str(data_dir),
         "convention": convention,
