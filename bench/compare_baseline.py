@@ -9,8 +9,9 @@ clusters with the OpenSceneFlow preset). For each pair it times the numpy baseli
 (single-threaded, best of --repeat) and the Google Benchmark cases BM_ComputeData/threads:T
 (one-shot compute() calls) and BM_ComputeDataWorkspace/threads:T (calls through a kept
 rvloss::Workspace, as in a training loop), medians of --repeat, for T = 1, 2, and prints a
-markdown table with the ratios (and the time a call may take for issue 6's 15x bar), one with
-the speedup of two threads over one and one with rvloss's time per stage (one-shot calls).
+markdown table with the ratios (and the time a call may take to be 15x faster than the
+baseline), one with the speedup of two threads over one and one with rvloss's time per stage
+(one-shot calls).
 
 usage: compare_baseline.py --build BUILD_DIR [--sizes 40000,80000] [--av2 DIR] [--repeat 3]
 """
