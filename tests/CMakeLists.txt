@@ -21,6 +21,7 @@ add_executable(rvloss_tests
   io/test_png.cpp
   points/test_points.cpp
   synthetic/test_scene.cpp
+  synthetic/test_sequence.cpp
   util/test_parallel.cpp
   util/test_timing.cpp
   viz/test_bev.cpp

@@ -16,6 +16,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <cstdlib>
 #include <limits>
 #include <string>
@@ -27,8 +28,8 @@
 
 namespace rvloss {
 
-/// The kind of an option's value: a real (double), an integer (int or std::size_t), a bool, or
-/// one of named choices (an enum).
+/// The kind of an option's value: a real (double), an integer (int, std::size_t or
+/// std::uint64_t), a bool, or one of named choices (an enum).
 enum class OptionKind { real, integer, boolean, choice };
 
 /// Allowed values of a numeric option: min <= v (min < v if min_open), v <= max (v < max if
@@ -45,6 +46,15 @@ struct Range {
 /// Any value but NaN.
 constexpr Range any_value() {
   return {};
+}
+/// Any finite value.
+constexpr Range finite_value() {
+  return {-std::numeric_limits<double>::infinity(),
+          false,
+          std::numeric_limits<double>::infinity(),
+          false,
+          true,
+          nullptr};
 }
 /// v >= lo (and finite with `finite`).
 constexpr Range at_least(double lo, bool finite = false) {
@@ -88,8 +98,8 @@ struct Field {
                                                                         : OptionKind::integer;
   static_assert(std::is_same<T, bool>::value || std::is_enum<T>::value ||
                     std::is_same<T, double>::value || std::is_same<T, int>::value ||
-                    std::is_same<T, std::size_t>::value,
-                "schema fields are bool, enum, double, int or std::size_t");
+                    std::is_same<T, std::size_t>::value || std::is_same<T, std::uint64_t>::value,
+                "schema fields are bool, enum, double, int, std::size_t or std::uint64_t");
 };
 
 /// A numeric or bool row.
@@ -205,6 +215,7 @@ std::string requirement(const Field<S, T>& f) {
   } else {
     const std::string r = detail::range_text(f.range);
     if (f.zero_is_unset && f.range.min == 0 && !f.range.min_open) return ">= 1 (0 = unset)";
+    if (f.range.finite && r == "not NaN") return "finite";
     return (f.range.finite ? "finite and " : "") + r;
   }
 }

@@ -233,7 +233,7 @@ TEST_CASE("synthetic scene: objects do not overlap and keep clear of the sensor"
     p.seed = seed;
     p.num_cars = 20;
     p.num_static = 20;
-    const std::vector<SceneObject> objects = rvloss::detail::place_objects(p);
+    const std::vector<SceneObject> objects = rvloss::detail::place_objects(p, p.frame_dt, 2);
     CHECK(objects.size() >= 30);
     int near_sensor = 0, overlaps = 0, sunk = 0;
     for (std::size_t i = 0; i < objects.size(); ++i) {
