@@ -56,8 +56,8 @@ def av2_like_spec(seed: int, frames: int):
         min_elevation_deg=-25.0,
         max_elevation_deg=15.0,
         num_static=30,
-        num_moving=12,
-        num_parked=12,
+        num_cars=16,
+        num_trucks=4,
         num_pedestrians=6,
     )
 

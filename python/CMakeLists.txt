@@ -17,7 +17,8 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/metrics.cpp
   src/errors.cpp
   src/common.cpp
-  src/options.cpp)
+  src/options.cpp
+  src/synthetic.cpp)
 target_link_libraries(_core PRIVATE rvloss::tools)
 # nanobind's headers are not ours: no project warnings from them.
 get_target_property(nanobind_includes nanobind-static INTERFACE_INCLUDE_DIRECTORIES)

@@ -64,10 +64,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--val-scenes", type=int, default=6)
     ap.add_argument("--frames", type=int, default=11, help="frames per scene")
     ap.add_argument(
-        "--turn-rate",
+        "--max-yaw-rate",
         type=float,
         default=0.6,
-        help="yaw rate of the turning cars (rad/s; SceneSpec.turn_rate)",
+        help="largest |yaw rate| of the turning vehicles, half of the moving ones (rad/s; "
+        "SceneSpec.max_yaw_rate)",
     )
     ap.add_argument("--steps", type=int, default=1200)
     ap.add_argument("--batch-size", type=int, default=2)
@@ -106,7 +107,11 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def _spec(args, seed: int) -> synthetic.SceneSpec:
     return synthetic.SceneSpec(
-        seed=seed, frames=args.frames, num_pedestrians=4, turn_rate=args.turn_rate
+        seed=seed,
+        frames=args.frames,
+        num_pedestrians=4,
+        turning_fraction=0.5,
+        max_yaw_rate=args.max_yaw_rate,
     )
 
 

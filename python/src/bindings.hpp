@@ -10,6 +10,10 @@
 
 #include "common.hpp"
 
+namespace rvloss {
+struct SceneOptions;
+}
+
 namespace rvloss::python {
 
 void bind_errors(nb::module_& m);
@@ -19,6 +23,10 @@ void bind_workspace(nb::module_& m);
 void bind_clustering(nb::module_& m);
 void bind_metrics(nb::module_& m);
 void bind_options(nb::module_& m);
+void bind_synthetic(nb::module_& m);
+
+/// The SceneOptions table with the defaults of `preset` (None: "default", or "drive").
+const ParamTable<rvloss::SceneOptions>& scene_table(nb::handle preset);
 
 /// rvloss.Result: numpy arrays owning the buffers of an rvloss::Result.
 struct PyResult {

@@ -12,4 +12,5 @@ NB_MODULE(_core, m) {
   bind_clustering(m);
   bind_metrics(m);
   bind_options(m);
+  bind_synthetic(m);
 }

@@ -15,6 +15,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("h5py")
 pytest.importorskip("scipy")
 
+from rvloss import _core
 from rvloss.datasets import synthetic
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "torch"
@@ -25,7 +26,14 @@ import train
 from dataset import ScenePairs
 from model import PillarFlowNet
 
-TINY = {"frames": 3, "beams": 16, "azimuth_steps": 360, "turn_rate": 0.6, "num_pedestrians": 2}
+TINY = {
+    "frames": 3,
+    "beams": 16,
+    "azimuth_steps": 360,
+    "turning_fraction": 0.5,
+    "max_yaw_rate": 0.6,
+    "num_pedestrians": 2,
+}
 
 
 @pytest.fixture(scope="module")
@@ -112,27 +120,35 @@ def test_bad_arguments(data, tmp_path):
 
 
 def test_turning_cars_ground_truth_lands_on_the_box():
-    spec = synthetic.SceneSpec(seed=5, frames=3, beams=16, azimuth_steps=360, turn_rate=0.6)
-    frames = synthetic.scene_frames(spec)
-    boxes = synthetic._layout(spec, np.random.default_rng(spec.seed))
-    turning = [i for i, b in enumerate(boxes) if b.arc]
-    assert turning and all(0.3 <= abs(boxes[i].yaw_rate) <= 0.6 for i in turning)
+    kw = {
+        "seed": 5,
+        "beams": 16,
+        "azimuth_steps": 360,
+        "turning_fraction": 1.0,
+        "max_yaw_rate": 0.6,
+    }
+    frames = synthetic.scene_frames(synthetic.SceneSpec(frames=3, **kw))
+    seq = _core.synthetic_sequence(3, preset="drive", **kw)
+    objects = seq["objects"]
+    turning = np.flatnonzero(objects["arc"])
+    rates = np.abs(objects["yaw_rate"][turning])
+    assert len(turning) and np.all((rates > 0) & (rates <= 0.6))
     f0, f1 = frames[0], frames[1]
+    np.testing.assert_array_equal(f0["flow"], seq["frames"][0]["flow"])  # the face is the core's
     checked = 0
     for i in turning:
         sel = f0["hit"] == i
-        if not sel.any():
+        if sel.sum() < 5:
             continue
-        b = boxes[i]
-        at1 = f0["lidar"][sel] + f0["flow"][sel]
-        pm = at1 @ f1["pose"][:3, :3].T + f1["pose"][:3, 3]
-        c, yaw = b.pose(f1["t"])
-        d = pm[:, :2] - c
-        lx = math.cos(yaw) * d[:, 0] + math.sin(yaw) * d[:, 1]
-        ly = -math.sin(yaw) * d[:, 0] + math.cos(yaw) * d[:, 1]
-        on_face = np.maximum(np.abs(lx) / b.half[0], np.abs(ly) / b.half[1])
+        at1 = f0["lidar"][sel] + f0["flow"][sel]  # in frame 1's sensor frame
+        cx, cy, cz, yaw = f1["boxes"][i]
+        hx, hy, hz = objects["half_extent"][i]
+        dx, dy = at1[:, 0] - cx, at1[:, 1] - cy
+        lx = math.cos(yaw) * dx + math.sin(yaw) * dy
+        ly = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        on_face = np.maximum.reduce([np.abs(lx) / hx, np.abs(ly) / hy, np.abs(at1[:, 2] - cz) / hz])
         assert np.median(np.abs(on_face - 1)) < 0.01  # range noise 1 cm
         checked += 1
     assert checked
-    plain = synthetic._layout(synthetic.SceneSpec(seed=5), np.random.default_rng(5))
-    assert not any(b.arc for b in plain)
+    straight = _core.synthetic_sequence(2, preset="drive", **kw, arcs=False)
+    assert not straight["objects"]["arc"].any()
