@@ -196,8 +196,10 @@ def test_cluster_matches_hdbscan_package(reference):
     assert low >= 0.99
     departed = sum(a < 0.99 for a, _ in aris)
     assert departed <= 2, aris  # the approximation departs on few frames
-    print(f"cluster vs hdbscan package: {len(aris)} frames, min ARI {low:.5f}, {departed} where "
-          "the package's approximate tree departs from its exact one")
+    print(
+        f"cluster vs hdbscan package: {len(aris)} frames, min ARI {low:.5f}, {departed} where "
+        "the package's approximate tree departs from its exact one"
+    )
 
 
 def test_cluster_on_av2_demo(tmp_path):
