@@ -75,15 +75,21 @@ def rvloss_seconds(bench, indir, threads, repeat, case="BM_ComputeData"):
     return median[0]["real_time"] * scale, stages
 
 
-def av2_pair(build, data, indir):
+def av2_pair(build, data, indir, n=None):
+    """The ground-removed av2-demo clouds (n random points of each, seed 0, when n is given),
+    estimate0 as the guidance and HDBSCAN clusters (OpenSceneFlow preset) of each cloud, written
+    to `indir` as P0, P1, F0, c0, c1 .npy."""
     keep0 = np.load(os.path.join(data, "ground0.npy")) == 0
     keep1 = np.load(os.path.join(data, "ground1.npy")) == 0
-    arrays = {
-        "P0": np.load(os.path.join(data, "pc0.npy"))[keep0],
-        "P1": np.load(os.path.join(data, "pc1.npy"))[keep1],
-        "F0": np.load(os.path.join(data, "estimate0.npy"))[keep0],
-    }
-    for name, value in arrays.items():
+    P0 = np.load(os.path.join(data, "pc0.npy"))[keep0]
+    P1 = np.load(os.path.join(data, "pc1.npy"))[keep1]
+    F0 = np.load(os.path.join(data, "estimate0.npy"))[keep0]
+    if n is not None:
+        rng = np.random.default_rng(0)
+        i0 = np.sort(rng.choice(len(P0), min(n, len(P0)), replace=False))
+        i1 = np.sort(rng.choice(len(P1), min(n, len(P1)), replace=False))
+        P0, P1, F0 = P0[i0], P1[i1], F0[i0]
+    for name, value in (("P0", P0), ("P1", P1), ("F0", F0)):
         np.save(os.path.join(indir, name + ".npy"), value.astype(np.float64))
     for c in (0, 1):
         subprocess.run(

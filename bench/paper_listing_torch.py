@@ -176,35 +176,6 @@ def synthetic_pair(build, n, indir):
     )
 
 
-def av2_pair(build, data, n, indir):
-    """n random points (seed 0) of each ground-removed av2-demo cloud, estimate0 as guidance,
-    HDBSCAN clusters (OpenSceneFlow preset) of each subsample."""
-    import numpy as np
-
-    rng = np.random.default_rng(0)
-    keep0 = np.load(os.path.join(data, "ground0.npy")) == 0
-    keep1 = np.load(os.path.join(data, "ground1.npy")) == 0
-    P0 = np.load(os.path.join(data, "pc0.npy"))[keep0]
-    F0 = np.load(os.path.join(data, "estimate0.npy"))[keep0]
-    P1 = np.load(os.path.join(data, "pc1.npy"))[keep1]
-    i0 = np.sort(rng.choice(len(P0), min(n, len(P0)), replace=False))
-    i1 = np.sort(rng.choice(len(P1), min(n, len(P1)), replace=False))
-    for name, a in (("P0", P0[i0]), ("P1", P1[i1]), ("F0", F0[i0])):
-        np.save(os.path.join(indir, name + ".npy"), a.astype(np.float64))
-    for c in (0, 1):
-        subprocess.run(
-            [
-                os.path.join(build, "tests", "hdbscan_dump"),
-                os.path.join(indir, f"P{c}.npy"),
-                os.path.join(indir, f"c{c}.npy"),
-                "--preset",
-                "opensceneflow",
-            ],
-            check=True,
-            capture_output=True,
-        )
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--build", help="build folder with tests/rvloss_dump (and tests/hdbscan_dump)")
@@ -227,6 +198,9 @@ def main():
     import numpy as np
     import torch
 
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from compare_baseline import av2_pair
+
     print(
         f"threads={args.threads}, float32, one direction, forward + backward, port NN: {args.nn}"
         f" (blocks of {args.block_mib} MiB); torch {torch.__version__}"
@@ -243,7 +217,7 @@ def main():
                 indir = os.path.join(root, f"{scene[:3]}{n}")
                 os.mkdir(indir)
                 if data:
-                    av2_pair(args.build, data, n, indir)
+                    av2_pair(args.build, data, indir, n)
                 else:
                     synthetic_pair(args.build, n, indir)
                 c0 = np.load(os.path.join(indir, "c0.npy"))
