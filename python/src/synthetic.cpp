@@ -90,11 +90,10 @@ void bind_synthetic(nb::module_& m) {
       [](nb::handle frames, nb::handle preset, const nb::kwargs& kwargs) {
         const rvloss::SceneOptions o = scene_table(preset).read(kwargs, "synthetic_sequence");
         const int n = detail::cast_value<int>(frames, "frames");
-        rvloss::SceneSequence s;
-        {
+        rvloss::SceneSequence s = translate([&] {
           nb::gil_scoped_release release;
-          s = rvloss::make_sequence(o, n);
-        }
+          return rvloss::make_sequence(o, n);
+        });
         nb::list out;
         for (std::size_t k = 0; k < s.frames.size(); ++k)
           out.append(frame_dict(std::move(s.frames[k]), k + 1 == s.frames.size()));

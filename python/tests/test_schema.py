@@ -4,6 +4,7 @@ core and equal today's numpy/torch derivation to the bit."""
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import re
 
@@ -149,6 +150,40 @@ def test_hdbscan_schema_and_presets():
         rvloss.hdbscan(P, **cl),
         rvloss.hdbscan(P, min_cluster_size=20, cluster_selection_epsilon=0.7, alpha=1.1),
     )
+
+
+def test_scene_schema_presets_and_the_python_face():
+    from rvloss.datasets import synthetic
+
+    plain = {o["name"]: o["default"] for o in rvloss.options_schema("scene")}
+    drive = {o["name"]: o["default"] for o in rvloss.options_schema("scene", preset="drive")}
+    assert plain["ego_speed"] == 0.0 and plain["keep_ground"] is False and plain["beams"] == 64
+    assert drive["ego_speed"] == 8.0 and drive["keep_ground"] is True and drive["arcs"] is True
+    # SceneSpec has every scene option with the 'drive' default, then the writer's fields.
+    fields = {f.name: f.default for f in dataclasses.fields(synthetic.SceneSpec)}
+    assert {k: fields[k] for k in drive} == drive
+    assert set(fields) - set(drive) == {
+        "frames", "predicted_noise", "predicted_speed_error", "ground_truth", "eval_mask"
+    }  # fmt: skip
+    # Every option reaches the simulator: one changed option changes the sweeps.
+    small = {"beams": 8, "azimuth_steps": 120, "frames": 2}
+    base = synthetic.scene_frames(synthetic.SceneSpec(**small))
+    for name, value in (("seed", 5), ("ego_speed", 3.0), ("max_range", 30.0), ("map_x", 0.0)):
+        other = synthetic.scene_frames(synthetic.SceneSpec(**small, **{name: value}))
+        changed = any(
+            not np.array_equal(a[k], b[k]) for a, b in zip(base, other) for k in ("lidar", "pose")
+        )
+        assert changed, name
+    with pytest.raises(ValueError, match="^beams: must be >= 1, got 0") as e:
+        synthetic.scene_frames(synthetic.SceneSpec(beams=0))
+    assert e.value.argument == "beams"
+    with pytest.raises(ValueError, match="^frames: must be >= 1") as e:
+        synthetic.scene_frames(synthetic.SceneSpec(frames=0))
+    assert e.value.argument == "frames"
+    with pytest.raises(TypeError, match="unexpected keyword argument 'turn_rate'"):
+        rvloss.check_options("scene", turn_rate=0.6)
+    with pytest.raises(ValueError, match="^preset: "):
+        rvloss.options_schema("scene", preset="fast")
 
 
 def _mean_norm_np(a, b):
