@@ -84,8 +84,10 @@ template <class Struct, class T>
 struct Field {
   using struct_type = Struct;
   using value_type = T;
+  /// Pointer to the field (an alias: nvcc's host pass parenthesises `T Struct::*member`).
+  using member_pointer = T Struct::*;
   const char* name;
-  T Struct::*member;
+  member_pointer member;
   Range range;
   const char* doc;
   const Choice<T>* choices = nullptr;
