@@ -225,13 +225,13 @@ inline double slab_hit(const CastBox& b, double dx, double dy, double dz, double
   return (t_near > 0.0 && t_near < t_max) ? t_near : t_max;
 }
 
-/// Casts one sweep against the objects at time t and calls `emit(range, dx, dy, dz, object_id)`
-/// for every hit within max_range (object_id -1 = ground), ordered by azimuth step then beam.
-/// The range is the exact hit distance along the unit direction (d), noise not applied.
+/// Casts one sweep against the objects with their boxes at `poses` (boxes_at() of the sweep's
+/// time) and calls `emit(range, dx, dy, dz, object_id)` for every hit within max_range
+/// (object_id -1 = ground), ordered by azimuth step then beam. The range is the exact hit
+/// distance along the unit direction (d), noise not applied.
 template <class Emit>
-void cast_sweep(const SceneOptions& p, const std::vector<SceneObject>& objects, double t,
-                Emit&& emit) {
-  const auto poses = boxes_at(p, objects, t);
+void cast_sweep(const SceneOptions& p, const std::vector<SceneObject>& objects,
+                const std::vector<std::pair<Eigen::Vector3d, double>>& poses, Emit&& emit) {
   std::vector<CastBox> boxes;
   boxes.reserve(objects.size());
   for (std::size_t i = 0; i < objects.size(); ++i) {
@@ -457,7 +457,8 @@ inline void render_sweep(const SceneOptions& p, const std::vector<SceneObject>& 
   ground.reserve(expected);
   SplitMix64 noise(p.seed ^ noise_stream(k));
   const double h = p.sensor_height;
-  cast_sweep(p, objects, t, [&](double r, double dx, double dy, double dz, int id) {
+  const auto poses = boxes_at(p, objects, t);
+  cast_sweep(p, objects, poses, [&](double r, double dx, double dy, double dz, int id) {
     if (p.range_noise > 0.0) r += p.range_noise * noise.gaussian();
     if (id < 0 && !p.keep_ground) return;
     if (r <= 0.0 || r > p.max_range) return;
@@ -480,7 +481,6 @@ inline void render_sweep(const SceneOptions& p, const std::vector<SceneObject>& 
     out.object(i) = object[j];
     out.ground(i) = ground[j];
   }
-  const auto poses = boxes_at(p, objects, t);
   out.boxes.resize(static_cast<Eigen::Index>(objects.size()), 4);
   for (std::size_t i = 0; i < poses.size(); ++i) {
     const auto r = static_cast<Eigen::Index>(i);
@@ -542,7 +542,7 @@ inline void ground_truth(const SceneOptions& p, const std::vector<SceneObject>& 
 inline Eigen::Index count_object_hits(const SceneOptions& p,
                                       const std::vector<SceneObject>& objects, double t) {
   Eigen::Index n = 0;
-  cast_sweep(p, objects, t, [&](double, double, double, double, int id) {
+  cast_sweep(p, objects, boxes_at(p, objects, t), [&](double, double, double, double, int id) {
     if (id >= 0) ++n;
   });
   return n;
